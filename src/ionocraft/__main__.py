@@ -1,0 +1,3 @@
+from ionocraft.cli import main
+
+raise SystemExit(main())

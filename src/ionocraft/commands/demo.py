@@ -1,0 +1,75 @@
+"""``ionocraft demo``: a short flight that prints a summary and plots the Euler angles."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="fly a short open-loop pitch/roll cycle and plot it",
+                       description=__doc__)
+    p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
+    p.add_argument("--seconds", type=float, default=3.0, help="flight length cap (s)")
+    p.add_argument("--hold", type=int, default=4,
+                   help="control steps each pitch/roll primitive is held (default 4 = 40 ms)")
+    p.add_argument("--out", default="results/demo", help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from ionocraft.env import IonocraftEnv
+    from ionocraft.report.plots import plot_euler_angles
+
+    env = IonocraftEnv(args.preset, noise_std=0.0)
+    obs, _ = env.reset(seed=0)
+    hi, lo = 0.5e-3, 0.25e-3
+    # u+roll, u-pitch, u-roll, u+pitch (paper eq. lie-actions, 0.5/0.25 mN set)
+    cycle = [[hi, hi, lo, lo], [lo, hi, hi, lo], [lo, lo, hi, hi], [hi, lo, lo, hi]]
+    dt = env.params.control_dt_s
+    rows = [(0.0, *obs)]
+    steps = int(round(args.seconds / dt))
+    end = "time limit"
+    for k in range(steps):
+        obs, _, crashed, truncated, _ = env.step(np.array(cycle[(k // args.hold) % 4]))
+        rows.append(((k + 1) * dt, *obs))
+        if crashed:
+            end = "crash (|pitch| or |roll| > 45 deg)"
+            break
+        if truncated:
+            break
+    data = np.array(rows)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "flight.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "X", "Y", "Z", "psi", "theta", "phi", "v_x", "v_y", "v_z",
+                    "omega_x", "omega_y", "omega_z"])
+        w.writerows(data.tolist())
+    fig = plot_euler_angles(data[:, 0], data[:, 4], data[:, 5], data[:, 6],
+                            out / "euler_angles.png",
+                            title=f"open-loop pitch/roll cycle, hold {args.hold * dt:.2f} s "
+                                  f"({args.preset} preset)")
+    t_end = data[-1, 0]
+    table = Table(title="ionocraft demo flight")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_row("preset", args.preset)
+    table.add_row("flight time (s)", f"{t_end:.2f}")
+    table.add_row("ended by", end)
+    table.add_row("final yaw (deg)", f"{math.degrees(data[-1, 4]):.2f}")
+    table.add_row("yaw rate (deg/s)", f"{abs(math.degrees(data[-1, 4])) / t_end:.2f}")
+    table.add_row("max |pitch|, |roll| (deg)",
+                  f"{np.degrees(np.abs(data[:, 5]).max()):.1f}, "
+                  f"{np.degrees(np.abs(data[:, 6]).max()):.1f}")
+    table.add_row("plot", str(fig))
+    table.add_row("data", str(out / "flight.csv"))
+    Console().print(table)
+    return 0

@@ -1,0 +1,1 @@
+"""Figures and reports drawn from written result files (never by re-running experiments)."""

@@ -1,0 +1,73 @@
+"""Rewards and terminations: pure batched functions shared by the env and the planners.
+
+Each reward maps states ``x`` (..., 12) (and actions ``u`` (..., 4), unused by these) to a
+reward (...). They run unchanged on NumPy arrays and torch tensors.
+
+* ``sliding`` (paper, sliding-mode reward, eta = 10 deg):
+  r = |psi| if |phi| < eta and |theta| < eta, else -(theta^2 + phi^2)
+* ``naive``: r = psi^2 - lambda (theta^2 + phi^2)
+* ``yaw``: r = |psi|
+
+Termination (crash): |theta| > 45 deg or |phi| > 45 deg.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from ionocraft.params import PHI, PSI, THETA
+
+Reward = Callable[[Any, Any], Any]
+
+DEFAULT_ETA_RAD = math.radians(10.0)
+DEFAULT_LAMBDA = 1.0
+CRASH_ANGLE_RAD = math.radians(45.0)
+
+
+def _where(cond: Any, a: Any, b: Any) -> Any:
+    if hasattr(cond, "new_tensor"):  # torch
+        import torch
+
+        return torch.where(cond, a, b)
+    import numpy as np
+
+    return np.where(cond, a, b)
+
+
+def sliding_mode_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD) -> Any:
+    """|psi| inside the attitude window |phi|, |theta| < eta; -(theta^2 + phi^2) outside."""
+    psi, theta, phi = x[..., PSI], x[..., THETA], x[..., PHI]
+    inside = (abs(phi) < eta_rad) & (abs(theta) < eta_rad)
+    return _where(inside, abs(psi), -(theta * theta + phi * phi))
+
+
+def naive_reward(x: Any, u: Any = None, lam: float = DEFAULT_LAMBDA) -> Any:
+    """psi^2 - lambda (theta^2 + phi^2)."""
+    psi, theta, phi = x[..., PSI], x[..., THETA], x[..., PHI]
+    return psi * psi - lam * (theta * theta + phi * phi)
+
+
+def yaw_reward(x: Any, u: Any = None) -> Any:
+    """|psi|."""
+    return abs(x[..., PSI])
+
+
+REWARDS: dict[str, Reward] = {"sliding": sliding_mode_reward, "naive": naive_reward,
+                              "yaw": yaw_reward}
+
+
+def get_reward(reward: str | Reward) -> Reward:
+    """A reward function by name (``sliding``, ``naive``, ``yaw``) or the callable itself."""
+    if callable(reward):
+        return reward
+    try:
+        return REWARDS[reward]
+    except KeyError:
+        raise ValueError(f"unknown reward {reward!r}; choose from {sorted(REWARDS)}") from None
+
+
+def crashed(x: Any, limit_rad: float = CRASH_ANGLE_RAD) -> Any:
+    """True where |theta| > limit or |phi| > limit (default 45 deg), shape (...)."""
+    return (abs(x[..., THETA]) > limit_rad) | (abs(x[..., PHI]) > limit_rad)

@@ -1,0 +1,203 @@
+"""Batched simulator: zero-order-hold control steps over the one dynamics function.
+
+One control step (``control_dt_s``, 10 ms) holds the thruster forces and takes
+``substeps`` integrator steps of ``dynamics_dt_s`` (1 ms) with RK4 or forward Euler, then adds
+Gaussian state noise N(0, sigma^2) to every state (paper: sigma = 0.01, once per control step;
+drawn only from the simulator's own ``numpy.random.Generator``).
+
+Backends:
+
+* ``"numba"`` (default): :func:`ionocraft.dynamics.rhs_into` and the steppers of
+  :mod:`ionocraft.integrators` compiled by Numba -- the same source, not a second copy --
+  serial for small batches, ``prange`` over robots for large ones;
+* ``"numpy"``: the same functions run on struct-of-arrays NumPy batches (reference).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba as nb
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ionocraft import integrators
+from ionocraft.dynamics import rhs_into
+from ionocraft.params import N_ACTIONS, N_STATES, THETA, IonocraftParams
+from ionocraft.robots import RobotBatch
+from ionocraft.thrust import action_bounds, to_force
+
+_JIT = {"cache": False, "error_model": "numpy"}
+_rhs_nb = nb.njit(**_JIT)(rhs_into)
+_euler_nb = nb.njit(**_JIT)(integrators.euler_step)
+_rk4_nb = nb.njit(**_JIT)(integrators.rk4_step)
+
+SINGULAR_COS = 1e-3
+"""cos(theta) at or below this: the pitch has reached (or was integrated through) the
+singularity of the ZYX Euler angles at +-90 deg, where no trajectory of the model can pass."""
+
+PARALLEL_MIN_BATCH = 64
+"""Batches at least this large use the multi-threaded kernel."""
+
+
+@nb.njit(**_JIT)
+def _advance_serial(x, u, p, dt, n_sub, method):  # pragma: no cover - compiled
+    work = np.empty((5, x.shape[1]))
+    shared = p.shape[0] == 1
+    for b in range(x.shape[0]):
+        xb = x[b]
+        ub = u[b]
+        pb = p[0] if shared else p[b]
+        for _ in range(n_sub):
+            if method == 1:
+                _rk4_nb(_rhs_nb, xb, ub, pb, dt, work)
+            else:
+                _euler_nb(_rhs_nb, xb, ub, pb, dt, work)
+
+
+@nb.njit(parallel=True, **_JIT)
+def _advance_parallel(x, u, p, dt, n_sub, method):  # pragma: no cover - compiled
+    shared = p.shape[0] == 1
+    for b in nb.prange(x.shape[0]):
+        work = np.empty((5, x.shape[1]))
+        xb = x[b]
+        ub = u[b]
+        pb = p[0] if shared else p[b]
+        for _ in range(n_sub):
+            if method == 1:
+                _rk4_nb(_rhs_nb, xb, ub, pb, dt, work)
+            else:
+                _euler_nb(_rhs_nb, xb, ub, pb, dt, work)
+
+
+def advance(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float64], dt: float,
+            n_sub: int, method: str = "rk4", backend: str = "numba") -> None:
+    """Advance states ``x`` (B, 12) in place by ``n_sub`` steps of ``dt`` with forces ``u``.
+
+    ``p`` is (B, N_PACKED) or (1, N_PACKED) shared by all robots.
+    """
+    m = integrators.METHODS[method]
+    if backend == "numba":
+        kernel = _advance_parallel if x.shape[0] >= PARALLEL_MIN_BATCH else _advance_serial
+        kernel(x, u, p, dt, n_sub, m)
+    elif backend == "numpy":
+        x[...] = integrators.integrate(rhs_into, x, u, p, dt, n_sub, method)
+    else:
+        raise ValueError(f"unknown backend {backend!r}; choose 'numba' or 'numpy'")
+
+
+class SimulationError(FloatingPointError):
+    """The state left the model's valid domain (e.g. |theta| -> 90 deg) and became non-finite."""
+
+
+def check_actions(command: ArrayLike, n: int) -> NDArray[np.float64]:
+    """Validate a batch of commands: shape (n, 4) (or (4,) when n == 1), all finite."""
+    a = np.asarray(command, dtype=float)
+    if a.shape == (N_ACTIONS,) and n == 1:
+        a = a[None]
+    if a.shape != (n, N_ACTIONS):
+        raise ValueError(f"action must have shape ({n}, {N_ACTIONS})"
+                         f"{' or (4,)' if n == 1 else ''}, got {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        kind = "NaN" if np.isnan(a[bad]).any() else "infinite"
+        raise ValueError(f"action contains {kind} values at {np.argwhere(bad).tolist()}")
+    return a
+
+
+class BatchSimulator:
+    """B robots advanced together, one control step per :meth:`step`.
+
+    Args:
+        params: model and simulation parameters.
+        robots: per-robot physical parameters (default: one nominal robot).
+        actuation: ``"force"`` (N, default), ``"current"`` (A) or ``"voltage"`` (V).
+        noise_std: state-noise sigma per control step; ``None`` uses ``params.noise_std``.
+        rng: generator for the noise (required when sigma > 0).
+        backend: ``"numba"`` or ``"numpy"``.
+
+    Commands outside ``[low, high]`` of the actuation space are clipped (``step`` reports
+    nothing; the Gymnasium env documents it). Non-finite or wrongly shaped commands raise
+    ``ValueError``.
+    """
+
+    def __init__(self, params: IonocraftParams, robots: RobotBatch | None = None, *,
+                 actuation: str = "force", noise_std: float | ArrayLike | None = None,
+                 rng: np.random.Generator | None = None, backend: str = "numba") -> None:
+        self.params = params
+        self.robots = robots if robots is not None else RobotBatch.nominal(params, 1)
+        self.actuation = actuation
+        self.low, self.high = action_bounds(actuation, params)
+        sigma = params.noise_std if noise_std is None else noise_std
+        self.noise_std = np.broadcast_to(np.asarray(sigma, dtype=float), (N_STATES,)).copy()
+        if np.any(self.noise_std < 0):
+            raise ValueError("noise_std must be >= 0")
+        if self.noise_std.any() and rng is None:
+            raise ValueError("state noise needs an explicit rng (numpy.random.Generator)")
+        self.rng = rng
+        if backend not in ("numba", "numpy"):
+            raise ValueError(f"unknown backend {backend!r}; choose 'numba' or 'numpy'")
+        self.backend = backend
+        self._packed = np.ascontiguousarray(self.robots.packed)
+        self.state = np.zeros((len(self.robots), N_STATES))
+        self.steps = 0
+
+    @property
+    def n(self) -> int:
+        return len(self.robots)
+
+    def reset(self, states: ArrayLike) -> NDArray[np.float64]:
+        s = np.array(states, dtype=float).reshape(self.n, N_STATES)
+        if not np.isfinite(s).all():
+            raise ValueError("initial states must be finite")
+        self.state = s
+        self.steps = 0
+        return self.state
+
+    def forces(self, command: ArrayLike) -> NDArray[np.float64]:
+        """Validated, clipped commands converted to the forces the robots make (B, 4)."""
+        a = np.clip(check_actions(command, self.n), self.low, self.high)
+        return np.ascontiguousarray(to_force(a, self.actuation, self.robots.beta, self.params))
+
+    def step(self, command: ArrayLike) -> NDArray[np.float64]:
+        """One control step for all robots; returns the new states (B, 12) (a view)."""
+        u = self.forces(command)
+        p = self.params
+        advance(self.state, u, self._packed, p.dynamics_dt_s, p.substeps, p.integrator,
+                self.backend)
+        if self.noise_std.any():
+            assert self.rng is not None
+            self.state += self.rng.normal(size=self.state.shape) * self.noise_std
+        valid = np.isfinite(self.state).all(axis=1) & (
+            np.cos(self.state[:, THETA]) > SINGULAR_COS
+        )
+        if not valid.all():
+            bad = np.flatnonzero(~valid).tolist()
+            raise SimulationError(
+                f"state of robot(s) {bad} left the valid domain (non-finite, or pitch at or "
+                f"beyond +-{np.degrees(np.arccos(SINGULAR_COS)):.2f} deg) at "
+                f"control step {self.steps + 1}: the Euler-angle model is singular at "
+                "|pitch| = 90 deg"
+            )
+        self.steps += 1
+        return self.state
+
+
+def numba_threads() -> int:
+    """Threads the parallel kernel uses (NUMBA_NUM_THREADS, default: all cores)."""
+    return int(nb.config.NUMBA_NUM_THREADS)
+
+
+def warmup(params: Any = None) -> None:
+    """Compile the kernels once (cached on disk afterwards)."""
+    from ionocraft.params import PHYSICAL
+
+    params = params or PHYSICAL
+    x = np.zeros((1, N_STATES))
+    u = np.zeros((1, N_ACTIONS))
+    packed = RobotBatch.nominal(params, 1).packed
+    for method in ("rk4", "euler"):
+        advance(x, u, packed, 1e-3, 1, method)
+        xb = np.zeros((PARALLEL_MIN_BATCH, N_STATES))
+        advance(xb, np.zeros((PARALLEL_MIN_BATCH, 4)), packed, 1e-3, 1, method)
+

@@ -1,0 +1,51 @@
+"""Integrators: convergence order, kernel equivalence, zero-order hold."""
+
+import numpy as np
+import pytest
+
+from conftest import random_states
+from ionocraft import reference
+from ionocraft.dynamics import pack_params, rhs_into
+from ionocraft.integrators import integrate
+from ionocraft.params import PAPER, PHYSICAL
+from ionocraft.robots import RobotBatch
+from ionocraft.sim import advance
+
+
+def _error(method, dt, x0, u, packed, t_end=0.08):
+    exact = integrate(rhs_into, x0, u, packed, 1e-5, int(round(t_end / 1e-5)), "rk4")
+    approx = integrate(rhs_into, x0, u, packed, dt, int(round(t_end / dt)), method)
+    return np.max(np.abs(approx - exact))
+
+
+@pytest.mark.parametrize("method, order", [("rk4", 4), ("euler", 1)])
+def test_convergence_order(method, order, rng):
+    x0 = random_states(rng, 1, angle=0.3, rate=5.0)
+    u = np.array([[0.2e-3, 0.1e-3, 0.15e-3, 0.12e-3]])
+    packed = pack_params(PHYSICAL)
+    dts = [4e-3, 2e-3, 1e-3]
+    errs = [_error(method, dt, x0, u, packed) for dt in dts]
+    slopes = np.diff(np.log(errs)) / np.diff(np.log(dts))
+    assert np.all(np.abs(slopes - order) < 0.3), (errs, slopes)
+
+
+@pytest.mark.parametrize("params", [PHYSICAL, PAPER], ids=lambda p: p.name)
+@pytest.mark.parametrize("n", [1, 5, 100])
+def test_numba_kernel_equals_numpy_and_reference(params, n, rng):
+    robots = RobotBatch.sample(params, n, rng)
+    x0 = random_states(rng, n, angle=0.4, rate=2.0)
+    u = rng.uniform(0, 0.4e-3, size=(n, 4))
+    a = x0.copy()
+    advance(a, u, robots.packed, params.dynamics_dt_s, 10, params.integrator, "numba")
+    b = x0.copy()
+    advance(b, u, robots.packed, params.dynamics_dt_s, 10, params.integrator, "numpy")
+    step = {"rk4": reference.rk4_control_step, "euler": reference.euler_control_step}
+    c = step[params.integrator](x0, u, params, 10, robots.inertia)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a, c, rtol=1e-9, atol=1e-9)
+
+
+def test_unknown_integrator_raises():
+    with pytest.raises(ValueError, match="unknown integrator"):
+        integrate(rhs_into, np.zeros((1, 12)), np.zeros((1, 4)), pack_params(PHYSICAL),
+                  1e-3, 1, "leapfrog")
