@@ -123,9 +123,8 @@ class IonocraftEnv(_Task, gym.Env[NDArray[np.float64], NDArray[np.float64]]):
     ):
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
-        forces = self.sim.forces(action)
         x = self.sim.step(action)[0]
-        u = forces[0]
+        u = self.sim.last_forces[0]
         reward = float(self.reward_fn(x, u))
         crash = bool(crashed(x, self.crash_angle_rad))
         truncated = self.sim.steps >= self.max_steps and not crash
@@ -171,8 +170,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[np.float64], NDArray[np.float6
             beta = self.sim.robots.beta.copy()
             inertia[index] = robots.inertia
             beta[index] = robots.beta
-            self.sim.robots = RobotBatch(self.params, inertia, self.sim.robots.mass_kg, beta)
-            self.sim._packed = np.ascontiguousarray(self.sim.robots.packed)
+            self.sim.set_robots(RobotBatch(self.params, inertia, self.sim.robots.mass_kg, beta))
         self.sim.state[index] = x0
         self._steps[index] = 0
 
@@ -196,12 +194,12 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[np.float64], NDArray[np.float6
     ):
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
-        forces = self.sim.forces(actions)
         resetting = np.flatnonzero(self._needs_reset)
         if resetting.size:  # next-step autoreset: these robots start over, actions ignored
             self._reset_robots(resetting)
             x0 = self.sim.state[resetting].copy()
         self.sim.step(actions)
+        forces = self.sim.last_forces
         x = self.sim.state
         if resetting.size:
             x[resetting] = x0

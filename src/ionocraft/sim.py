@@ -93,13 +93,14 @@ class SimulationError(FloatingPointError):
 def check_actions(command: ArrayLike, n: int) -> NDArray[np.float64]:
     """Validate a batch of commands: shape (n, 4) (or (4,) when n == 1), all finite."""
     a = np.asarray(command, dtype=float)
-    if a.shape == (N_ACTIONS,) and n == 1:
-        a = a[None]
     if a.shape != (n, N_ACTIONS):
-        raise ValueError(f"action must have shape ({n}, {N_ACTIONS})"
-                         f"{' or (4,)' if n == 1 else ''}, got {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
+        if a.shape == (N_ACTIONS,) and n == 1:
+            a = a[None]
+        else:
+            raise ValueError(f"action must have shape ({n}, {N_ACTIONS})"
+                             f"{' or (4,)' if n == 1 else ''}, got {a.shape}")
+    if not np.isfinite(a).all():
+        bad = ~np.isfinite(a)
         kind = "NaN" if np.isnan(a[bad]).any() else "infinite"
         raise ValueError(f"action contains {kind} values at {np.argwhere(bad).tolist()}")
     return a
@@ -138,9 +139,20 @@ class BatchSimulator:
         if backend not in ("numba", "numpy"):
             raise ValueError(f"unknown backend {backend!r}; choose 'numba' or 'numpy'")
         self.backend = backend
-        self._packed = np.ascontiguousarray(self.robots.packed)
+        self.set_robots(self.robots)
         self.state = np.zeros((len(self.robots), N_STATES))
+        self.last_forces = np.zeros((len(self.robots), N_ACTIONS))
+        """Forces (N) the robots made during the last step, after clipping and beta."""
         self.steps = 0
+        self._any_noise = bool(self.noise_std.any())
+
+    def set_robots(self, robots: RobotBatch) -> None:
+        """Swap in new per-robot parameters (same number of robots)."""
+        if hasattr(self, "state") and len(robots) != self.n:
+            raise ValueError(f"expected {self.n} robots, got {len(robots)}")
+        self.robots = robots
+        self._packed = np.ascontiguousarray(robots.packed)
+        self._nominal_beta = bool(np.all(robots.beta == np.asarray(self.params.beta)))
 
     @property
     def n(self) -> int:
@@ -156,16 +168,19 @@ class BatchSimulator:
 
     def forces(self, command: ArrayLike) -> NDArray[np.float64]:
         """Validated, clipped commands converted to the forces the robots make (B, 4)."""
-        a = np.clip(check_actions(command, self.n), self.low, self.high)
+        a = check_actions(command, self.n).clip(self.low, self.high)
+        if self.actuation == "force" and self._nominal_beta:
+            return a  # the forces asked for are the forces made
         return np.ascontiguousarray(to_force(a, self.actuation, self.robots.beta, self.params))
 
     def step(self, command: ArrayLike) -> NDArray[np.float64]:
         """One control step for all robots; returns the new states (B, 12) (a view)."""
         u = self.forces(command)
+        self.last_forces = u
         p = self.params
         advance(self.state, u, self._packed, p.dynamics_dt_s, p.substeps, p.integrator,
                 self.backend)
-        if self.noise_std.any():
+        if self._any_noise:
             assert self.rng is not None
             self.state += self.rng.normal(size=self.state.shape) * self.noise_std
         valid = np.isfinite(self.state).all(axis=1) & (
