@@ -1,0 +1,1 @@
+"""Running experiments: typed configs, atomic result stores, executors, progress."""

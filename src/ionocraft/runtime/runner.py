@@ -1,0 +1,84 @@
+"""Run a list of units with resume, atomic results, progress and a log file."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ionocraft.runtime.executor import LocalExecutor, RayExecutor, Unit
+from ionocraft.runtime.store import UnitStore, fingerprint
+
+log = logging.getLogger("ionocraft")
+
+
+def setup_logging(out: Path, verbose: bool = False) -> Path:
+    """Log to ``<out>/run.log`` (always DEBUG) and stderr (WARNING unless verbose)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "run.log"
+    root = logging.getLogger("ionocraft")
+    root.setLevel(logging.DEBUG)
+    for h in list(root.handlers):
+        if getattr(h, "_ionocraft", False):
+            root.removeHandler(h)
+    fh = logging.FileHandler(path)
+    fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    fh._ionocraft = True  # type: ignore[attr-defined]
+    root.addHandler(fh)
+    return path
+
+
+def run_units(units: Sequence[Unit], store: UnitStore,
+              executor: LocalExecutor | RayExecutor, *, show_progress: bool = True,
+              description: str = "units") -> dict[str, dict[str, Any]]:
+    """Run every unit not already completed in ``store``; return all results by key.
+
+    Completed units are skipped (their stored result is returned), so a rerun after an
+    interruption resumes where the last run stopped. The progress bar's time estimate
+    weighs units by their ``cost``.
+    """
+    keys = [u.key for u in units]
+    if len(set(keys)) != len(keys):
+        raise ValueError("unit keys must be unique")
+    results: dict[str, dict[str, Any]] = {}
+    todo: list[Unit] = []
+    fps = {u.key: fingerprint({"fn": u.fn, "kwargs": u.kwargs}) for u in units}
+    for u in units:
+        prior = store.get(u.key, fps[u.key])
+        if prior is None:
+            todo.append(u)
+        else:
+            results[u.key] = prior
+    log.info("%s: %d units, %d already complete, %d to run on %s", description, len(units),
+             len(units) - len(todo), len(todo), executor.name)
+    if not todo:
+        return results
+    jobs = [(u, str(store.workdir(u.key))) for u in todo]
+    total = sum(u.cost for u in todo)
+    progress = _progress(show_progress)
+    with progress:
+        task = progress.add_task(description, total=total)
+        for unit, result in executor.map(jobs):
+            t = time.strftime("%H:%M:%S")
+            store.put(unit.key, fps[unit.key], result)
+            results[unit.key] = result
+            log.info("completed %s at %s", unit.key, t)
+            progress.update(task, advance=unit.cost, description=f"{description}: {unit.key}")
+    return results
+
+
+def _progress(enabled: bool) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
+                    disable=not enabled, transient=False)

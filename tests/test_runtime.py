@@ -1,0 +1,125 @@
+"""Typed configs, atomic stores, executors."""
+
+import json
+from dataclasses import dataclass, field
+from typing import Literal
+
+import pytest
+
+from ionocraft.runtime.config import ConfigError, dumps_toml, from_dict, load_toml, to_dict
+from ionocraft.runtime.executor import LocalExecutor, Unit, make_executor
+from ionocraft.runtime.runner import run_units
+from ionocraft.runtime.store import (
+    CorruptFile,
+    StoreMismatch,
+    UnitStore,
+    atomic_write_text,
+    read_json,
+)
+
+
+@dataclass(frozen=True)
+class Inner:
+    robots: int = 2
+    eps_s: list[float] = field(default_factory=lambda: [0.01, 0.02])
+
+    def __post_init__(self):
+        if self.robots < 1:
+            raise ConfigError(f"inner.robots must be >= 1, got {self.robots}")
+
+
+@dataclass(frozen=True)
+class Outer:
+    seed: int = 0
+    planner: Literal["random", "cem"] = "random"
+    name: str | None = None
+    inner: Inner = field(default_factory=Inner)
+
+
+def test_config_round_trip(tmp_path):
+    cfg = from_dict(Outer, {"seed": 3, "inner": {"robots": 5, "eps_s": [1, 2.5]}})
+    assert cfg.inner.eps_s == [1.0, 2.5] and cfg.seed == 3
+    path = tmp_path / "c.toml"
+    path.write_text(dumps_toml(to_dict(cfg)))
+    assert from_dict(Outer, load_toml(path)) == cfg
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"sed": 1}, r"unknown key\(s\) \['sed'\]"),
+    ({"inner": {"robot": 1}}, r"unknown key\(s\) \['robot'\] in \[inner\]"),
+    ({"seed": "1"}, "seed: expected an integer"),
+    ({"seed": 1.5}, "seed: expected an integer"),
+    ({"planner": "mppi"}, "planner: must be one of"),
+    ({"inner": {"eps_s": [0.1, "x"]}}, r"inner.eps_s\[1\]: expected a number"),
+    ({"inner": {"robots": 0}}, "inner.robots must be >= 1"),
+    ({"inner": 3}, "inner: expected a table"),
+])
+def test_config_errors_name_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        from_dict(Outer, data)
+
+
+def test_bad_toml_names_the_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("seed = = 1")
+    with pytest.raises(ConfigError, match="bad.toml"):
+        load_toml(p)
+
+
+def test_atomic_write_leaves_no_temporary_files(tmp_path):
+    atomic_write_text(tmp_path / "a.txt", "one")
+    atomic_write_text(tmp_path / "a.txt", "two")
+    assert (tmp_path / "a.txt").read_text() == "two"
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+
+
+def test_corrupt_json_is_reported(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text('{"key": 1, "res')
+    with pytest.raises(CorruptFile, match="truncated or corrupt"):
+        read_json(p)
+
+
+def test_unit_store_resume_and_mismatch(tmp_path, monkeypatch):
+    import ionocraft.runtime.store as store_mod
+
+    calls = []
+    real = store_mod.fingerprint
+
+    def counting(obj, workdir=None):
+        calls.append(obj)
+        return {"hash": real(obj)}
+
+    monkeypatch.setattr(store_mod, "fingerprint_unit", counting)
+    units = [Unit(key=f"u/{i}", fn="ionocraft.runtime.store:fingerprint_unit",
+                  kwargs={"obj": i}) for i in range(3)]
+    store = UnitStore(tmp_path)
+    first = run_units(units, store, LocalExecutor(), show_progress=False)
+    assert len(calls) == 3
+    again = run_units(units, store, LocalExecutor(), show_progress=False)
+    assert again == first and len(calls) == 3  # nothing re-run
+    changed = [Unit(key="u/0", fn=units[0].fn, kwargs={"obj": 99})]
+    with pytest.raises(StoreMismatch, match="different configuration"):
+        run_units(changed, store, LocalExecutor(), show_progress=False)
+    rec = json.loads(store.path("u/1").read_text())
+    assert rec["key"] == "u/1" and "config_fingerprint" in rec
+
+
+def test_unknown_executor():
+    with pytest.raises(ValueError, match="unknown executor"):
+        make_executor("dask")
+
+
+def test_ray_executor_matches_local(tmp_path):
+    pytest.importorskip("ray")
+    from ionocraft.runtime.executor import RayExecutor
+
+    units = [Unit(key=f"fp/{i}", fn="ionocraft.runtime.store:fingerprint_unit",
+                  kwargs={"obj": [i, "x"]}) for i in range(4)]
+    local = run_units(units, UnitStore(tmp_path / "a"), LocalExecutor(), show_progress=False)
+    ex = RayExecutor(num_cpus=2)
+    try:
+        remote = run_units(units, UnitStore(tmp_path / "b"), ex, show_progress=False)
+    finally:
+        ex.close()
+    assert remote == local
