@@ -7,9 +7,9 @@ drawn only from the simulator's own ``numpy.random.Generator``).
 
 Backends:
 
-* ``"numba"`` (default): :func:`ionocraft.dynamics.rhs_into` and the steppers of
-  :mod:`ionocraft.integrators` compiled by Numba -- the same source, not a second copy --
-  serial for small batches, ``prange`` over robots for large ones;
+* ``"numba"`` (default): SIMD kernels generated from :func:`ionocraft.dynamics.rhs_into` and
+  mirroring the steppers of :mod:`ionocraft.integrators` (see :mod:`ionocraft.kernels`) --
+  the same source, not a second copy -- serial for small batches, threads for large ones;
 * ``"numpy"``: the same functions run on struct-of-arrays NumPy batches (reference).
 """
 
@@ -21,53 +21,18 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ionocraft import integrators
+from ionocraft import integrators, kernels
 from ionocraft.dynamics import rhs_into
 from ionocraft.params import N_ACTIONS, N_STATES, THETA, IonocraftParams
 from ionocraft.robots import RobotBatch
 from ionocraft.thrust import action_bounds, to_force
 
-_JIT = {"cache": False, "error_model": "numpy"}
-_rhs_nb = nb.njit(**_JIT)(rhs_into)
-_euler_nb = nb.njit(**_JIT)(integrators.euler_step)
-_rk4_nb = nb.njit(**_JIT)(integrators.rk4_step)
-
 SINGULAR_COS = 1e-3
 """cos(theta) at or below this: the pitch has reached (or was integrated through) the
 singularity of the ZYX Euler angles at +-90 deg, where no trajectory of the model can pass."""
 
-PARALLEL_MIN_BATCH = 64
-"""Batches at least this large use the multi-threaded kernel."""
-
-
-@nb.njit(**_JIT)
-def _advance_serial(x, u, p, dt, n_sub, method):  # pragma: no cover - compiled
-    work = np.empty((5, x.shape[1]))
-    shared = p.shape[0] == 1
-    for b in range(x.shape[0]):
-        xb = x[b]
-        ub = u[b]
-        pb = p[0] if shared else p[b]
-        for _ in range(n_sub):
-            if method == 1:
-                _rk4_nb(_rhs_nb, xb, ub, pb, dt, work)
-            else:
-                _euler_nb(_rhs_nb, xb, ub, pb, dt, work)
-
-
-@nb.njit(parallel=True, **_JIT)
-def _advance_parallel(x, u, p, dt, n_sub, method):  # pragma: no cover - compiled
-    shared = p.shape[0] == 1
-    for b in nb.prange(x.shape[0]):
-        work = np.empty((5, x.shape[1]))
-        xb = x[b]
-        ub = u[b]
-        pb = p[0] if shared else p[b]
-        for _ in range(n_sub):
-            if method == 1:
-                _rk4_nb(_rhs_nb, xb, ub, pb, dt, work)
-            else:
-                _euler_nb(_rhs_nb, xb, ub, pb, dt, work)
+PARALLEL_MIN_BATCH = 2 * kernels.LANES
+"""Batches at least this large are split across Numba's threads."""
 
 
 def advance(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float64], dt: float,
@@ -76,10 +41,13 @@ def advance(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float6
 
     ``p`` is (B, N_PACKED) or (1, N_PACKED) shared by all robots.
     """
-    m = integrators.METHODS[method]
+    if method not in integrators.METHODS:
+        raise ValueError(f"unknown integrator {method!r}; choose from "
+                         f"{sorted(integrators.METHODS)}")
     if backend == "numba":
-        kernel = _advance_parallel if x.shape[0] >= PARALLEL_MIN_BATCH else _advance_serial
-        kernel(x, u, p, dt, n_sub, m)
+        kernel = (kernels.advance_parallel if x.shape[0] >= PARALLEL_MIN_BATCH
+                  else kernels.advance_serial)
+        kernel(x, u, p, dt, n_sub, method == "rk4")
     elif backend == "numpy":
         x[...] = integrators.integrate(rhs_into, x, u, p, dt, n_sub, method)
     else:

@@ -1,0 +1,61 @@
+"""The generated SIMD kernels: trig accuracy, chunk boundaries, equality with NumPy path."""
+
+import numpy as np
+import pytest
+from conftest import random_states
+
+from ionocraft import kernels
+from ionocraft.params import PAPER, PHYSICAL
+from ionocraft.robots import RobotBatch
+from ionocraft.sim import PARALLEL_MIN_BATCH, advance
+
+
+def test_sincos_matches_numpy(rng):
+    @kernels.nb.njit
+    def both(x):
+        s = np.empty_like(x)
+        c = np.empty_like(x)
+        for i in range(x.size):
+            s[i], c[i] = kernels.sincos(x[i])
+        return s, c
+
+    for scale, tol in ((4.0, 2.3e-16), (100.0, 4.5e-16), (kernels.TRIG_MAX_ARG, 1e-11)):
+        x = rng.uniform(-scale, scale, 200_000)
+        s, c = both(x)
+        assert np.max(np.abs(s - np.sin(x))) <= tol
+        assert np.max(np.abs(c - np.cos(x))) <= tol
+    special = np.array([0.0, -0.0, np.pi / 4, np.pi / 2, np.pi, 1e-300])
+    s, c = both(special)
+    np.testing.assert_allclose(s, np.sin(special), atol=2.3e-16)
+    np.testing.assert_allclose(c, np.cos(special), atol=2.3e-16)
+
+
+def test_generated_source_comes_from_rhs_into():
+    src = kernels.lane_rhs_source()
+    assert src.startswith("def rhs_lane(out, s, u, p, i):")
+    assert "s[4 * W + i]" in src and "out[11 * W + i]" in src and "p[20 * W + i]" in src
+    assert "s[4]" not in src
+
+
+@pytest.mark.parametrize("params", [PHYSICAL, PAPER], ids=lambda p: p.name)
+@pytest.mark.parametrize("n", [1, kernels.LANES - 1, kernels.LANES + 1, PARALLEL_MIN_BATCH + 3])
+def test_kernel_equals_numpy_at_chunk_boundaries(params, n, rng):
+    robots = RobotBatch.sample(params, n, rng)
+    x0 = random_states(rng, n, angle=0.5, rate=2.0)
+    u = rng.uniform(0, 0.5e-3, size=(n, 4))
+    a = x0.copy()
+    advance(a, u, robots.packed, params.dynamics_dt_s, 10, params.integrator, "numba")
+    b = x0.copy()
+    advance(b, u, robots.packed, params.dynamics_dt_s, 10, params.integrator, "numpy")
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_shared_parameters_broadcast(rng):
+    x0 = random_states(rng, 5)
+    u = rng.uniform(0, 0.5e-3, size=(5, 4))
+    shared = RobotBatch.nominal(PHYSICAL, 1).packed
+    per_robot = RobotBatch.nominal(PHYSICAL, 5).packed
+    a, b = x0.copy(), x0.copy()
+    advance(a, u, shared, 1e-3, 10, "rk4")
+    advance(b, u, per_robot, 1e-3, 10, "rk4")
+    np.testing.assert_array_equal(a, b)
