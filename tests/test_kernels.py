@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from conftest import random_states
 
+from conftest import random_states
 from ionocraft import kernels
 from ionocraft.params import PAPER, PHYSICAL
 from ionocraft.robots import RobotBatch
