@@ -1,0 +1,1 @@
+"""Experiments: pure compute functions that return plain data (no printing, no plotting)."""
