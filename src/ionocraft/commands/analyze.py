@@ -1,0 +1,151 @@
+"""``ionocraft analyze``: the nonholonomic analysis of the paper, redone from the simulator.
+
+Prints the Euler-rate vector fields f, g, h, the Lie bracket [f, g] (checked against the
+paper's expression) and its value at hover, the Lie algebra rank at hover of the paper's
+reduced system and of the full 12-state model, and the Kalman / Hautus controllability of
+the 12-state hover linearisation (python-control ``ctrb``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="Lie brackets, accessibility and linear controllability",
+                       description=__doc__)
+    p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
+    p.add_argument("--json", action="store_true", help="print JSON only")
+    p.add_argument("--depth", type=int, default=4,
+                   help="bracket depth for the 12-state accessibility (default 4)")
+    p.add_argument("--skip-full", action="store_true",
+                   help="skip the 12-state accessibility computation (~10 s)")
+    p.set_defaults(func=run)
+
+
+def analyze(preset: str = "paper", depth: int = 4, full: bool = True) -> dict[str, Any]:
+    """All results as plain data (what ``--json`` prints)."""
+    import numpy as np
+
+    from ionocraft.analysis.controllability import (
+        full_model_accessibility,
+        hover_controllability,
+        linearize,
+    )
+    from ionocraft.analysis.lie import attitude_accessibility, bracket_report
+    from ionocraft.params import TABLE_I, get_preset
+
+    params = get_preset(preset)
+    br = bracket_report()
+    acc = attitude_accessibility()
+    ctrl = hover_controllability(params)
+    a_sym, b_sym = linearize(params)
+    a_fd, b_fd = linearize(params, method="finite_difference")
+    hautus = ctrl.hautus
+    pbh_rank = min((h["rank"] for h in hautus), default=ctrl.n_states)
+    out: dict[str, Any] = {
+        "preset": params.name,
+        "n_states": ctrl.n_states,
+        "n_inputs": ctrl.n_inputs,
+        "linear_controllability_rank": ctrl.rank,
+        "linear_controllability_rank_exact": ctrl.rank_exact,
+        "uncontrollable_direction": ctrl.uncontrollable_states,
+        "uncontrollable_functionals": ctrl.left_null_basis,
+        "hautus_rank_at_uncontrollable_eigenvalue": pbh_rank,
+        "hautus": hautus,
+        "ctrb_singular_values_equilibrated": ctrl.singular_values,
+        "ctrb_rank_tolerance": ctrl.tol,
+        "linearization_fd_vs_symbolic_max_abs_diff": {
+            "A": float(np.abs(a_sym - a_fd).max()),
+            "B_relative": float(np.abs(b_sym - b_fd).max() / np.abs(b_sym).max()),
+        },
+        "paper_claim": (
+            "rank n - 1 with the yaw mode uncontrollable: holds for the Hautus test "
+            f"(rank [A - 0 I, B] = {pbh_rank}, one uncontrollable eigenvalue 0 with left "
+            "eigenvector omega_z, psi on its Jordan chain); the Kalman matrix W_c has rank "
+            f"{ctrl.rank} = n - {ctrl.deficit} because that mode is the double integrator "
+            "psi'' = 0, so both psi and omega_z are beyond the inputs' reach"
+        ),
+        "bracket_fg_symbolic": br["bracket_fg_symbolic"],
+        "bracket_fg_at_hover": br["bracket_fg_at_hover"],
+        "bracket_gf_symbolic": br["bracket_gf_symbolic"],
+        "bracket_convention": br["convention"],
+        "vector_fields": {"state": br["state"], "f": br["f"], "g": br["g"], "h": br["h"]},
+        "dg_dx": br["dg_dx"],
+        "paper_checks": br["checks"],
+        "paper_misprints": br["misprints"],
+        "accessibility_rank_at_hover": acc.rank,
+        "accessibility_n": acc.n,
+        "accessibility_basis": acc.basis,
+        "accessibility_system": "[psi, theta, phi]' = f(x) omega_x + g(x) omega_y",
+    }
+    if full:
+        sym = full_model_accessibility(params, depth)
+        asym_set = TABLE_I["imu_5mm_x_error"]
+        asym = full_model_accessibility(params, depth, inertia=asym_set.inertia_kg_m2)
+        out["full_model_accessibility"] = {
+            "depth": depth,
+            "symmetric": {"inertia": "preset (I_xx = I_yy)", "rank": sym.rank, "n": sym.n,
+                          "basis": sym.basis, "missing": sym.missing},
+            "imu_5mm_x_error": {"inertia": "Table I, IMU 5 mm x-error (I_xx != I_yy)",
+                                "rank": asym.rank, "n": asym.n, "basis": asym.basis,
+                                "missing": asym.missing},
+        }
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    result = analyze(args.preset, args.depth, not args.skip_full)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console(markup=False, highlight=False)
+    t = Table(title="Euler-rate vector fields (from the simulator's rhs)")
+    t.add_column("state")
+    for name in ("f (omega_x)", "g (omega_y)", "h (omega_z)", "[f, g]"):
+        t.add_column(name)
+    vf = result["vector_fields"]
+    for i, s in enumerate(vf["state"]):
+        t.add_row(s, vf["f"][i], vf["g"][i], vf["h"][i], result["bracket_fg_symbolic"][i])
+    con.print(t)
+    con.print(f"[f, g] at hover: {result['bracket_fg_at_hover']}   "
+              f"(convention {result['bracket_convention']})")
+    checks = result["paper_checks"]
+    con.print("paper checks: " + ", ".join(f"{k}={'yes' if v else 'NO'}"
+                                           for k, v in checks.items()))
+    for m in result["paper_misprints"]:
+        con.print(f"  - misprint: {m}")
+    con.print(f"Lie algebra rank at hover ({result['accessibility_system']}): "
+              f"{result['accessibility_rank_at_hover']} of {result['accessibility_n']}, "
+              f"basis {result['accessibility_basis']}")
+    if "full_model_accessibility" in result:
+        fm = result["full_model_accessibility"]
+        for key in ("symmetric", "imu_5mm_x_error"):
+            r = fm[key]
+            con.print(f"12-state accessibility at hover, {r['inertia']}: rank {r['rank']} of "
+                      f"{r['n']} (depth {fm['depth']}), missing {r['missing'] or 'none'}")
+    c = Table(title=f"linear controllability about hover ({result['preset']} preset)")
+    c.add_column("quantity")
+    c.add_column("value")
+    c.add_row("n states / inputs", f"{result['n_states']} / {result['n_inputs']}")
+    c.add_row("rank W_c (python-control ctrb)", str(result["linear_controllability_rank"]))
+    c.add_row("rank W_c (exact)", str(result["linear_controllability_rank_exact"]))
+    c.add_row("uncontrollable direction", ", ".join(result["uncontrollable_direction"]))
+    c.add_row("Hautus rank at lambda = 0",
+              str(result["hautus_rank_at_uncontrollable_eigenvalue"]))
+    sv = result["ctrb_singular_values_equilibrated"]
+    c.add_row("singular values (row-equilibrated)",
+              f"{sv[result['linear_controllability_rank'] - 1]:.3g} (smallest kept) vs "
+              f"{sv[result['linear_controllability_rank']]:.3g} (largest dropped), "
+              f"tol {result['ctrb_rank_tolerance']:.2g}")
+    lin = result["linearization_fd_vs_symbolic_max_abs_diff"]
+    c.add_row("finite-difference vs symbolic A, B",
+              f"{lin['A']:.1e} (A, abs), {lin['B_relative']:.1e} (B, rel)")
+    con.print(c)
+    con.print(f"paper claim: {result['paper_claim']}")
+    return 0
