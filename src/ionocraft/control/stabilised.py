@@ -23,10 +23,16 @@ bracket.
 
 What it does (``paper`` preset, published primitives, w_n = 4 rad/s, zeta = 0.7): with the
 drift removed, the sustained yaw rate is the bracket's own, which grows as eps^3 (per cycle
-the (theta, phi) loop area scales as (alpha eps^2)^2, over a period 4 eps): ~1 deg/s at
-eps = 0.08 s, ~8 deg/s at 0.16 s, ~16 deg/s at 0.2 s, for the full 10 s without a crash.
-The open-loop Table II rates are larger at small eps because they include the drift itself
-(yaw picked up while the robot tips over), which cannot be sustained.
+the (theta, phi) loop area scales as (alpha eps^2)^2, over a period 4 eps): 1.1 deg/s at
+eps = 0.08 s, 8.1 deg/s at 0.16 s, 15.0 deg/s at 0.2 s (nominal robot, no noise), for the
+full 10 s without a crash and within 24 deg of attitude; with +-15 % inertia variation and
+random initial attitude 1.4, 10.2 and 18.6 deg/s, no crash in 100 robots. The open-loop
+Table II rates are larger at small eps because they include the drift itself (yaw picked up
+while the robot tips over), which cannot be sustained.
+
+The gains are preset-specific: the ``physical`` preset's torques are 141x larger, and the
+default w_n = 4 rad/s does not hold it; w_n = 40 rad/s with the ``text`` primitives does
+(no crash for eps = 0.01 .. 0.04 s).
 """
 
 from __future__ import annotations
