@@ -3,7 +3,9 @@
 A config schema is a (nested) frozen dataclass. :func:`from_dict` builds it from a plain dict
 (e.g. parsed TOML), checking every key against the dataclass fields and every value against
 the field's type annotation (``int``, ``float``, ``str``, ``bool``, ``list[...]``,
-``tuple[...]``, ``Literal[...]``, ``X | None`` and nested dataclasses). Range checks live in
+``tuple[...]``, ``dict[str, ...]``, ``Literal[...]``, ``X | None`` and nested dataclasses).
+A schema's own ``ValueError`` from ``__post_init__`` is re-raised as :class:`ConfigError`
+with the table's name. Range checks live in
 each schema's ``__post_init__`` and raise :class:`ConfigError` naming the key.
 """
 
@@ -47,6 +49,12 @@ def _check(value: Any, tp: Any, key: str) -> Any:
         if value not in get_args(tp):
             raise ConfigError(f"{key}: must be one of {list(get_args(tp))}, got {value!r}")
         return value
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+        args = get_args(tp)
+        item = args[1] if len(args) == 2 else Any
+        return {k: _check(v, item, f"{key}.{k}") for k, v in value.items()}
     if origin in (list, tuple):
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{key}: expected a list, got {type(value).__name__}")
@@ -96,7 +104,7 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
         return cls(**kwargs)
     except ConfigError:
         raise
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ConfigError(f"{prefix or 'config'}: {exc}") from None
 
 
@@ -129,32 +137,16 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
+def _strip_none(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _strip_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list | tuple):
+        return [_strip_none(v) for v in obj]
+    return obj
+
+
 def dumps_toml(data: dict[str, Any]) -> str:
-    """Minimal TOML writer for nested tables of scalars and lists (what configs hold)."""
-    lines: list[str] = []
+    """TOML text of a plain config dict (keys whose value is None are left out)."""
+    import tomli_w
 
-    def scalar(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        if v is None:
-            raise ConfigError("TOML cannot hold None; leave the key out")
-        raise TypeError(f"cannot write {v!r} to TOML")
-
-    def table(d: dict[str, Any], name: str) -> None:
-        simple = {k: v for k, v in d.items() if not isinstance(v, dict) and v is not None}
-        nested = {k: v for k, v in d.items() if isinstance(v, dict)}
-        if name:
-            lines.append(f"\n[{name}]")
-        for k, v in simple.items():
-            lines.append(f"{k} = {scalar(v)}")
-        for k, v in nested.items():
-            table(v, f"{name}.{k}" if name else k)
-
-    table(data, "")
-    return "\n".join(lines).lstrip("\n") + "\n"
+    return tomli_w.dumps(_strip_none(data))

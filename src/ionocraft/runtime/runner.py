@@ -59,26 +59,29 @@ def run_units(units: Sequence[Unit], store: UnitStore,
     total = sum(u.cost for u in todo)
     progress = _progress(show_progress)
     with progress:
-        task = progress.add_task(description, total=total)
+        done = 0
+        task = progress.add_task(description, total=total, units=f"0/{len(todo)} units")
         for unit, result in executor.map(jobs):
+            done += 1
             t = time.strftime("%H:%M:%S")
             store.put(unit.key, fps[unit.key], result)
             results[unit.key] = result
             log.info("completed %s at %s", unit.key, t)
-            progress.update(task, advance=unit.cost, description=f"{description}: {unit.key}")
+            progress.update(task, advance=unit.cost, units=f"{done}/{len(todo)} units",
+                            description=f"{description}: {unit.key}")
     return results
 
 
 def _progress(enabled: bool) -> Any:
     from rich.progress import (
         BarColumn,
-        MofNCompleteColumn,
         Progress,
+        TaskProgressColumn,
         TextColumn,
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
 
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
-                    disable=not enabled, transient=False)
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), TaskProgressColumn(),
+                    TextColumn("{task.fields[units]}"), TimeElapsedColumn(), TextColumn("left"),
+                    TimeRemainingColumn(), disable=not enabled, transient=False)

@@ -1,0 +1,44 @@
+"""``ionocraft reproduce``: regenerate every table and figure of the paper, with a report.
+
+Resumable: run the same command again after an interruption (even SIGKILL) and it continues
+from the last completed unit of work. ``--executor ray`` runs the units on a Ray cluster.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures, with report",
+                       description=__doc__)
+    p.add_argument("--quick", action="store_true",
+                   help="reduced sizes (few robots, short trials): a few minutes")
+    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--config", help="TOML file overriding the packaged settings")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where units of work run (default: in this process)")
+    p.add_argument("--address", help="Ray cluster address (with --executor ray)")
+    p.add_argument("--only", action="append", metavar="PREFIX",
+                   help="run only units whose key starts with PREFIX (repeatable), "
+                        "e.g. lie_table, mbrl/mimic")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the effective configuration and exit")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from ionocraft.experiments.reproduce import load_config, reproduce
+    from ionocraft.runtime.config import dumps_toml, to_dict
+
+    if args.print_config:
+        print(dumps_toml(to_dict(load_config(args.quick, args.config))))
+        return 0
+    out = reproduce(args.out, quick=args.quick, config=args.config, executor=args.executor,
+                    address=args.address, show_progress=not args.no_progress, only=args.only)
+    Console().print(f"report: [bold]{out / 'report.md'}[/] and {out / 'report.html'}; "
+                    f"log: {out / 'run.log'}")
+    return 0

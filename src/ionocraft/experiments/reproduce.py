@@ -1,0 +1,256 @@
+"""``ionocraft reproduce``: every table and figure of the paper, resumable, distributable.
+
+The run is a list of units of work (:mod:`ionocraft.experiments.units`), one per
+experiment x preset x condition x seed. Each completed unit is stored atomically in
+``<out>/units/``; a rerun of the same command skips what is complete, so killing the process
+at any moment loses at most the unit in progress (MBRL units also checkpoint every trial).
+Afterwards the tables and figures are written from the stored results and the report is
+generated from those files (``ionocraft report <out>`` redraws it without re-running).
+
+Output folder::
+
+    config.toml            the full configuration used (defaults + --quick + --config)
+    run.log                log of the run
+    units/*.json           one result per unit of work (with its configuration fingerprint)
+    work/<unit>/           a unit's own files (MBRL: tables, flights, models per trial)
+    tables/*.json|csv      the paper's tables, ours beside theirs
+    figures/*.png          every figure
+    report.md, report.html the report (HTML self-contained)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ionocraft.params import PRESETS
+from ionocraft.runtime.config import (
+    ConfigError,
+    deep_merge,
+    dumps_toml,
+    from_dict,
+    load_toml,
+    to_dict,
+)
+from ionocraft.runtime.executor import Unit, make_executor
+from ionocraft.runtime.runner import run_units, setup_logging
+from ionocraft.runtime.store import UnitStore, atomic_write_text
+
+log = logging.getLogger("ionocraft.reproduce")
+
+
+def _check_presets(presets: list[str], key: str) -> None:
+    for p in presets:
+        if p not in PRESETS:
+            raise ConfigError(f"{key}: unknown preset {p!r}; choose from {sorted(PRESETS)}")
+
+
+def _check_eps(eps: list[float], key: str) -> None:
+    if not eps or any(e <= 0 for e in eps):
+        raise ConfigError(f"{key}: hold times must be a non-empty list of positive seconds")
+
+
+def _check_positive(value: int, key: str) -> None:
+    if value < 1:
+        raise ConfigError(f"{key} must be >= 1, got {value}")
+
+
+@dataclass(frozen=True)
+class ControllabilityConfig:
+    presets: list[str] = field(default_factory=lambda: ["paper", "physical"])
+    depth: int = 4
+
+    def __post_init__(self) -> None:
+        _check_presets(self.presets, "controllability.presets")
+        if self.depth < 0:
+            raise ConfigError(f"controllability.depth must be >= 0, got {self.depth}")
+
+
+@dataclass(frozen=True)
+class LieTableConfig:
+    presets: list[str] = field(default_factory=lambda: ["paper", "physical"])
+    eps_s: list[float] = field(default_factory=lambda: [0.01, 0.02, 0.03, 0.04, 0.06, 0.08])
+    phases: list[int] = field(default_factory=lambda: [0, 1, 2, 3])
+
+    def __post_init__(self) -> None:
+        _check_presets(self.presets, "lie_table.presets")
+        _check_eps(self.eps_s, "lie_table.eps_s")
+        if not self.phases or any(not 0 <= p < 4 for p in self.phases):
+            raise ConfigError("lie_table.phases must be a non-empty list of 0..3")
+
+
+@dataclass(frozen=True)
+class CrashClaimConfig:
+    preset: str = "paper"
+    eps_s: list[float] = field(default_factory=lambda: [0.01, 0.02, 0.03, 0.04, 0.06, 0.08])
+    robots: int = 100
+    noise_std: list[float] = field(default_factory=lambda: [0.0, 0.01])
+
+    def __post_init__(self) -> None:
+        _check_presets([self.preset], "crash_claim.preset")
+        _check_eps(self.eps_s, "crash_claim.eps_s")
+        _check_positive(self.robots, "crash_claim.robots")
+        if any(s < 0 for s in self.noise_std):
+            raise ConfigError("crash_claim.noise_std values must be >= 0")
+
+
+@dataclass(frozen=True)
+class StabilisedConfig:
+    preset: str = "paper"
+    eps_s: list[float] = field(default_factory=lambda: [0.01, 0.02, 0.04, 0.08, 0.12, 0.16])
+    robots: int = 100
+    variation: list[bool] = field(default_factory=lambda: [False, True])
+    noise_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_presets([self.preset], "stabilised.preset")
+        _check_eps(self.eps_s, "stabilised.eps_s")
+        _check_positive(self.robots, "stabilised.robots")
+        if self.noise_std < 0:
+            raise ConfigError("stabilised.noise_std must be >= 0")
+
+
+@dataclass(frozen=True)
+class MBRLRunSpec:
+    name: str
+    conditions: list[str] = field(default_factory=lambda: ["nominal"])
+    seeds: list[int] = field(default_factory=lambda: [0])
+    references: list[str] | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.name.replace("_", "").isalnum():
+            raise ConfigError(f"mbrl.runs.name must be alphanumeric/underscore: {self.name!r}")
+        if not self.conditions or not self.seeds:
+            raise ConfigError(f"mbrl.runs[{self.name}]: conditions and seeds must be non-empty")
+
+
+@dataclass(frozen=True)
+class MBRLSection:
+    references: list[str] = field(default_factory=lambda: ["hover", "random", "lie_bracket",
+                                                           "oracle"])
+    reference_trials: int | None = None
+    base: dict[str, Any] = field(default_factory=dict)
+    runs: list[MBRLRunSpec] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        names = [r.name for r in self.runs]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"mbrl.runs: names must be unique, got {names}")
+        for r in self.runs:
+            for cond in r.conditions:
+                for seed in r.seeds:
+                    self.mbrl_config(r, cond, seed)  # validates every key and value
+
+    def mbrl_config(self, run: MBRLRunSpec, condition: str, seed: int) -> dict[str, Any]:
+        from ionocraft.mbrl import MBRLConfig
+
+        merged = deep_merge(deep_merge(self.base, run.overrides),
+                            {"condition": condition, "seed": seed})
+        try:
+            return MBRLConfig.from_dict(merged).to_dict()
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"mbrl.runs[{run.name}] ({condition}, seed {seed}): {exc}") from None
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    seed: int = 0
+    controllability: ControllabilityConfig = field(default_factory=ControllabilityConfig)
+    lie_table: LieTableConfig = field(default_factory=LieTableConfig)
+    crash_claim: CrashClaimConfig = field(default_factory=CrashClaimConfig)
+    stabilised: StabilisedConfig = field(default_factory=StabilisedConfig)
+    mbrl: MBRLSection = field(default_factory=MBRLSection)
+    quick: dict[str, Any] = field(default_factory=dict)
+
+
+def default_config_text() -> str:
+    return resources.files("ionocraft").joinpath("configs/reproduce.toml").read_text()
+
+
+def load_config(quick: bool = False, path: str | Path | None = None) -> ReproduceConfig:
+    """Packaged defaults, then ``[quick]`` if asked, then the user's file on top."""
+    import tomllib
+
+    data = tomllib.loads(default_config_text())
+    user = load_toml(path) if path is not None else {}
+    if quick:
+        data = deep_merge(data, data.get("quick", {}))
+        data = deep_merge(data, user.get("quick", {}))
+    data = deep_merge(data, user)
+    data.pop("quick", None)
+    return from_dict(ReproduceConfig, data)
+
+
+def build_units(cfg: ReproduceConfig) -> list[Unit]:
+    """Every unit of work of the reproduction, cheapest first."""
+    units: list[Unit] = []
+    mod = "ionocraft.experiments.units"
+    for preset in cfg.lie_table.presets:
+        units.append(Unit(f"lie_table/{preset}", f"{mod}:lie_table_unit",
+                          {"preset": preset, "eps_s": cfg.lie_table.eps_s,
+                           "phases": cfg.lie_table.phases}, cost=0.5))
+    for preset in cfg.controllability.presets:
+        units.append(Unit(f"controllability/{preset}", f"{mod}:controllability_unit",
+                          {"preset": preset, "depth": cfg.controllability.depth},
+                          cost=2.0 if cfg.controllability.depth else 0.5))
+    cc = cfg.crash_claim
+    for sigma in cc.noise_std:
+        units.append(Unit(f"crash_claim/{cc.preset}/noise{sigma:g}", f"{mod}:crash_claim_unit",
+                          {"preset": cc.preset, "eps_s": cc.eps_s, "robots": cc.robots,
+                           "seed": cfg.seed, "noise_std": sigma}, cost=cc.robots / 50))
+    st = cfg.stabilised
+    for var in st.variation:
+        units.append(Unit(f"stabilised/{st.preset}/{'variation' if var else 'nominal'}",
+                          f"{mod}:stabilised_unit",
+                          {"preset": st.preset, "eps_s": st.eps_s, "robots": st.robots,
+                           "seed": cfg.seed, "variation": var, "noise_std": st.noise_std},
+                          cost=st.robots / 50))
+    m = cfg.mbrl
+    for run in m.runs:
+        refs = m.references if run.references is None else run.references
+        for cond in run.conditions:
+            for seed in run.seeds:
+                c = m.mbrl_config(run, cond, seed)
+                cost = 5.0 + c["n_robots"] * (c["n_trials"] + 1) * c["max_steps"] / 2000
+                units.append(Unit(f"mbrl/{run.name}/{cond}/seed{seed}", f"{mod}:mbrl_unit",
+                                  {"config": c, "references": refs,
+                                   "reference_trials": m.reference_trials}, cost=cost))
+    return units
+
+
+def reproduce(out: str | Path = "results", *, quick: bool = False,
+              config: str | Path | None = None, executor: str = "local",
+              address: str | None = None, show_progress: bool = True,
+              only: list[str] | None = None) -> Path:
+    """Run (or resume) the reproduction into ``out`` and write tables, figures and report.
+
+    ``only``: unit-key prefixes to run (e.g. ``["lie_table", "mbrl/mimic"]``).
+    """
+    from ionocraft.report.reproduction import write_report
+
+    out = Path(out)
+    cfg = load_config(quick, config)
+    setup_logging(out)
+    text = dumps_toml(to_dict(dataclasses.replace(cfg, quick={})))
+    atomic_write_text(out / "config.toml", f"# quick = {str(quick).lower()}\n" + text)
+    units = build_units(cfg)
+    if only:
+        units = [u for u in units if any(u.key.startswith(p) for p in only)]
+        if not units:
+            raise ValueError(f"--only {only} matches no unit")
+    t0 = time.perf_counter()
+    ex = make_executor(executor, address)
+    try:
+        results = run_units(units, UnitStore(out), ex, show_progress=show_progress,
+                            description="reproduce")
+    finally:
+        ex.close()
+    log.info("all units complete in %.1f s", time.perf_counter() - t0)
+    write_report(out, results, quick=quick)
+    return out

@@ -1,0 +1,70 @@
+"""Units of work of the paper reproduction: plain-data in, plain-data out.
+
+Each function here takes JSON-serialisable keyword arguments plus ``workdir`` (a folder of
+its own for checkpoints and bulky outputs) and returns a JSON-ready dict. The functions are
+deterministic given their arguments, so the local and Ray executors give identical numbers,
+and a rerun after an interruption reproduces exactly what an uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ionocraft.params import get_preset
+
+
+def controllability_unit(preset: str, depth: int, workdir: Path) -> dict[str, Any]:
+    """Linear controllability of the hover linearisation and Lie-bracket accessibility."""
+    from ionocraft.commands.analyze import analyze
+
+    return analyze(preset, depth=depth, full=depth > 0)
+
+
+def lie_table_unit(preset: str, eps_s: list[float], phases: list[int], workdir: Path) -> (
+    dict[str, Any]
+):
+    """Table II under the paper's conditions for each starting phase of the cycle."""
+    from ionocraft.experiments.lie_table import compare_with_paper, lie_table_phases
+
+    params = get_preset(preset)
+    rows = lie_table_phases(params, eps_s, phases=phases)
+    return {"preset": preset,
+            "phases": {str(ph): compare_with_paper(r) for ph, r in rows.items()}}
+
+
+def crash_claim_unit(preset: str, eps_s: list[float], robots: int, seed: int,
+                     noise_std: float, workdir: Path) -> dict[str, Any]:
+    """The crash claim: open-loop bracket, assembly variation, random initial attitude."""
+    from ionocraft.experiments.lie_table import crash_rate
+
+    rows = crash_rate(get_preset(preset), eps_s, n_robots=robots, seed=seed,
+                      noise_std=noise_std)
+    return {"preset": preset, "noise_std": noise_std, "rows": rows}
+
+
+def stabilised_unit(preset: str, eps_s: list[float], robots: int, seed: int, variation: bool,
+                    noise_std: float, workdir: Path) -> dict[str, Any]:
+    """Sustained yaw rate and crash rate of the stabilised Lie bracket."""
+    from ionocraft.experiments.lie_table import stabilised_performance
+
+    rows = stabilised_performance(get_preset(preset), eps_s, n_robots=robots, seed=seed,
+                                  variation=variation, noise_std=noise_std)
+    return {"preset": preset, "variation": variation, "noise_std": noise_std, "rows": rows}
+
+
+def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: int | None,
+              workdir: Path) -> dict[str, Any]:
+    """One MBRL run (all trials for R robots, batched) with its reference controllers.
+
+    Writes its tables, flights and models into ``workdir``; resumes from the last completed
+    trial found there. Returns the per-robot, per-trial records.
+    """
+    from ionocraft.experiments.mbrl import read_csv, run_experiment
+    from ionocraft.mbrl import MBRLConfig
+
+    cfg = MBRLConfig.from_dict(config)
+    run_experiment(cfg, workdir, references=references, reference_trials=reference_trials,
+                   resume=True)
+    return {"trials": read_csv(workdir / "trials.csv"),
+            "references": read_csv(workdir / "references.csv")}
