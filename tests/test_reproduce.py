@@ -1,0 +1,106 @@
+"""The reproduction pipeline: configuration errors, resume after SIGKILL, Ray == local."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ionocraft.experiments.reproduce import build_units, load_config
+from ionocraft.runtime.config import ConfigError
+
+SMALL = """
+[controllability]
+presets = ["paper"]
+depth = 0
+[lie_table]
+presets = ["paper"]
+eps_s = [0.02, 0.08]
+[crash_claim]
+eps_s = [0.02, 0.08]
+robots = 6
+noise_std = [0.0, 0.01]
+[stabilised]
+eps_s = [0.12]
+robots = 4
+variation = [false, true]
+"""
+LIE_ONLY = ["--only", "lie_table", "--only", "crash_claim", "--only", "stabilised",
+            "--only", "controllability"]
+
+
+def _unit_results(out: Path) -> dict:
+    return {p.name: json.loads(p.read_text())["result"] for p in (out / "units").glob("*.json")}
+
+
+def test_packaged_config_and_quick_profile():
+    full = load_config()
+    quick = load_config(quick=True)
+    assert full.crash_claim.robots == 100 and quick.crash_claim.robots < 100
+    assert full.mbrl.base["n_robots"] == 25 and full.mbrl.base["n_trials"] == 10
+    keys = [u.key for u in build_units(full)]
+    assert "lie_table/paper" in keys and "mbrl/learning_curve/variation/seed0" in keys
+    assert len(keys) == len(set(keys))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[lie_table]\nepsilon = [0.1]\n", r"unknown key\(s\) \['epsilon'\] in \[lie_table\]"),
+    ("[crash_claim]\nrobots = 'many'\n", "crash_claim.robots: expected an integer"),
+    ("[crash_claim]\nrobots = 0\n", "crash_claim.robots must be >= 1"),
+    ("[lie_table]\npresets = ['fast']\n", "lie_table.presets: unknown preset 'fast'"),
+    ("[mbrl.base]\nn_robts = 3\n", "n_robts"),
+    ("[mbrl.base]\nreward = 'speed'\n", "speed"),
+])
+def test_bad_user_config_names_the_key(tmp_path, text, message):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_config(path=p)
+
+
+def _cmd(out: Path, cfg: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "ionocraft", "reproduce", "--quick", "--out", str(out),
+            "--config", str(cfg), "--no-progress", *LIE_ONLY, *extra]
+
+
+def test_sigkill_then_rerun_resumes_and_matches_uninterrupted(tmp_path):
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL)
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    subprocess.run(_cmd(ref, cfg), check=True, capture_output=True, timeout=600)
+    proc = subprocess.Popen(_cmd(cut, cfg), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if (cut / "units").is_dir() and len(list((cut / "units").glob("*.json"))) >= 2:
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = set(p.name for p in (cut / "units").glob("*.json"))
+    assert 2 <= len(done_before) < len(list((ref / "units").glob("*.json")))
+    assert not list((cut / "units").glob(".*.tmp"))  # no half-written file became a result
+    log = subprocess.run(_cmd(cut, cfg), check=True, capture_output=True, text=True,
+                         timeout=600)
+    assert _unit_results(cut) == _unit_results(ref)
+    assert "already complete" in (cut / "run.log").read_text()
+    assert (cut / "report.html").stat().st_size > 10_000, log.stdout
+
+
+def test_ray_executor_gives_identical_results(tmp_path):
+    pytest.importorskip("ray")
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL)
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    only = ["--only", "lie_table", "--only", "crash_claim"]
+    base = [sys.executable, "-m", "ionocraft", "reproduce", "--quick", "--config", str(cfg),
+            "--no-progress", *only]
+    subprocess.run([*base, "--out", str(local)], check=True, capture_output=True, timeout=600)
+    subprocess.run([*base, "--out", str(remote), "--executor", "ray"], check=True,
+                   capture_output=True, timeout=600)
+    assert _unit_results(local) == _unit_results(remote)
+    assert len(_unit_results(local)) == 3
