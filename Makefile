@@ -1,13 +1,14 @@
 # Two entry points for a fresh machine with only Python:
-#   make run   -- set up .venv and run the main job
+#   make run   -- set up .venv and run the main job: the paper reproduction (resumable)
 #   make test  -- set up .venv (with dev tools) and run the test suite
+#   make quick -- the reproduction at reduced sizes (a few minutes)
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: run test test-slow bench lint clean
+.PHONY: run quick demo test test-slow bench lint clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -19,6 +20,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
+	$(BIN)/ionocraft reproduce --out $(OUT)
+
+quick: $(STAMP)
+	$(BIN)/ionocraft reproduce --quick --out $(OUT)/quick
+
+demo: $(STAMP)
 	$(BIN)/ionocraft demo --out $(OUT)/demo
 
 test: $(STAMP)
@@ -28,7 +35,7 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow
 
 bench: $(STAMP)
-	$(BIN)/ionocraft bench sim
+	$(BIN)/ionocraft bench
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
