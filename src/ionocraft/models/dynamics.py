@@ -1,0 +1,234 @@
+"""Learned dynamics as planners use it: R robots' models, E ensemble members each.
+
+:class:`LearnedDynamics` wraps an :class:`~ionocraft.models.mlp.EnsembleMLP` of M = R x E
+members (member ``r * E + e`` is robot r's e-th ensemble member), the input and target
+normalisers, and the choice of uncertainty propagation for ensembles. It predicts
+
+    x_{t+1} = x_t + denormalize(mu(normalize([x_t[state_index], u_t])))
+
+and evaluates candidate action sequences for planners (:meth:`returns`): one batched forward
+per horizon step for all robots x candidates x particles, float32 on ``device`` under
+``torch.inference_mode()``.
+
+Propagation with E > 1 members (Chua et al. 2018):
+
+* ``"mean"``: every step, the next state is the mean of the E members' predictions;
+* ``"random"``: E particles per candidate; every step each particle is sent through a member
+  drawn at random (a random permutation of the members over a candidate's particles, so each
+  member still sees one particle per candidate; TS-1 stratified);
+* ``"fixed"``: E particles per candidate, particle e always through member e (TS-inf).
+
+Returns are averaged over particles. With E = 1 the three modes coincide.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch
+
+from ionocraft.models.mlp import EnsembleMLP
+from ionocraft.models.normalize import Normalizer
+from ionocraft.params import N_STATES
+
+PROPAGATIONS = ("mean", "random", "fixed")
+
+
+class LearnedDynamics:
+    """Predictor and candidate evaluator for R robots (see module docstring).
+
+    Args:
+        net: M = n_robots * n_ensemble members.
+        input_norm, target_norm: (M, D) normalisers (members of one robot share statistics).
+        state_index: state indices fed to the network (then the 4 actions).
+        n_robots, n_ensemble: R and E.
+        propagation: ``"mean"``, ``"random"`` or ``"fixed"``.
+        sample: add the predicted aleatoric noise N(0, exp(logvar)) to each prediction.
+        generators: one ``torch.Generator`` per robot, needed for ``random`` propagation and
+            ``sample``.
+        device: where planning runs (default CPU; CUDA devices work the same way).
+        dtype: precision of the network's forward pass in planning (default float32;
+            ``torch.bfloat16`` uses bf16 matrix units where the CPU has them). States, state
+            updates and rewards stay float32 whatever this is.
+    """
+
+    def __init__(self, net: EnsembleMLP, input_norm: Normalizer, target_norm: Normalizer,
+                 state_index: Sequence[int], n_robots: int, n_ensemble: int = 1, *,
+                 propagation: str = "mean", sample: bool = False,
+                 generators: Sequence[torch.Generator] | None = None,
+                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32) -> None:
+        if net.n_members != n_robots * n_ensemble:
+            raise ValueError(f"net has {net.n_members} members, expected n_robots * n_ensemble "
+                             f"= {n_robots} * {n_ensemble}")
+        if input_norm.n_models != net.n_members or target_norm.n_models != net.n_members:
+            raise ValueError("normalisers must hold one row per network member")
+        if propagation not in PROPAGATIONS:
+            raise ValueError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
+        if input_norm.dim != len(state_index) + 4 or target_norm.dim != N_STATES:
+            raise ValueError("normaliser widths do not match state_index + 4 inputs / 12 targets")
+        self.net = net
+        self.input_norm = input_norm
+        self.target_norm = target_norm
+        self.state_index = torch.as_tensor(list(state_index), dtype=torch.long)
+        self.n_robots = int(n_robots)
+        self.n_ensemble = int(n_ensemble)
+        self.propagation = propagation
+        self.sample = bool(sample)
+        self.generators = list(generators) if generators is not None else None
+        if (propagation == "random" and n_ensemble > 1 or sample) and (
+                self.generators is None or len(self.generators) != n_robots):
+            raise ValueError("random propagation / sampling needs one torch.Generator per robot")
+        self.device = torch.device(device)
+        self.dtype = dtype
+        self.state_dtype = torch.float32
+        self._params: dict[tuple[int, ...], list[torch.Tensor]] = {}
+        self._buffers: dict[tuple[Any, ...], torch.Tensor] = {}
+
+    # ------------------------------------------------------------------ helpers
+    def members(self, index: torch.Tensor) -> torch.Tensor:
+        """Member indices (len(index) * E,) of the robots in ``index``, robot-major."""
+        e = torch.arange(self.n_ensemble)
+        return (index.cpu()[:, None] * self.n_ensemble + e[None]).reshape(-1)
+
+    def _member_params(self, index: torch.Tensor) -> list[torch.Tensor]:
+        """Planning weights of the robots in ``index``: the input normaliser folded into the
+        first layer and the target de-normaliser into the mean half of the last layer, so a
+        forward pass maps raw [x, u] straight to the predicted state change (float64 fold,
+        then cast to the planning dtype)."""
+        key = tuple(index.tolist())
+        if key not in self._params:
+            if len(self._params) > 8:
+                self._params.clear()
+            members = self.members(index)
+            with torch.no_grad():
+                full = key == tuple(range(self.n_robots))
+                ps = [p.detach().double() for p in
+                      self.net.member_params(None if full else members)][:-2]
+                mu_in, sd_in = self.input_norm.mean[members], self.input_norm.std[members]
+                mu_out, sd_out = self.target_norm.mean[members], self.target_norm.std[members]
+                w0 = ps[0] / sd_in[:, :, None]
+                b0 = ps[1] - torch.bmm((mu_in / sd_in)[:, None, :], ps[0])
+                out = self.net.spec.out_dim
+                wl = ps[-2][..., :out] * sd_out[:, None, :]
+                bl = ps[-1][..., :out] * sd_out[:, None, :] + mu_out[:, None, :]
+                folded = [w0, b0, *ps[2:-2], wl, bl]  # >= 1 hidden layer, so >= 2 layers
+                self._params[key] = [p.to(self.device, self.dtype).contiguous()
+                                     for p in folded]
+        return self._params[key]
+
+    def _delta(self, inp: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        """Predicted mean state change for raw inputs (M', K, D) (planning weights, in-place
+        activations, reused output buffers)."""
+        params = self._member_params(index)
+        n_layers = len(params) // 2
+        h = inp.to(self.dtype)
+        act = self.net.spec.activation
+        for k in range(n_layers):
+            w, b = params[2 * k], params[2 * k + 1]
+            shape = (h.shape[0], h.shape[1], w.shape[2])
+            buf = self._buffers.get((k, shape))
+            if buf is None:
+                if len(self._buffers) > 32:
+                    self._buffers.clear()
+                buf = torch.empty(shape, device=self.device, dtype=self.dtype)
+                self._buffers[(k, shape)] = buf
+            torch.baddbmm(b, h, w, out=buf)
+            if k < n_layers - 1:
+                if act == "relu":
+                    buf.relu_()
+                elif act == "tanh":
+                    buf.tanh_()
+                else:
+                    torch.nn.functional.silu(buf, inplace=True)
+            h = buf
+        return h.to(self.state_dtype)
+
+    def _rand(self, index: torch.Tensor, shape: tuple[int, ...], normal: bool = False) -> (
+        torch.Tensor
+    ):
+        assert self.generators is not None
+        fn = torch.randn if normal else torch.rand
+        out = torch.stack([fn(shape, generator=self.generators[int(i)]) for i in index])
+        return out.to(self.device, self.state_dtype)
+
+    def _step(self, x: torch.Tensor, u: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        """x (R', E', K, 12), u (R', E', K, 4) with E' in {1, E}: next states, same shape."""
+        r, ep, k, _ = x.shape
+        e = self.n_ensemble
+        if ep != e:
+            x_in, u_in = x.expand(r, e, k, N_STATES), u.expand(r, e, k, u.shape[-1])
+        else:
+            x_in, u_in = x, u
+        inp = torch.cat([x_in[..., self.state_index.to(x.device)], u_in], dim=-1)
+        inp = inp.reshape(r * e, k, -1)
+        if self.sample:
+            members = self.members(index)
+            z = self.input_norm.normalize(inp, members)
+            mean, logvar = self.net.apply_params(
+                [p.to(self.device, self.state_dtype) for p in self.net.member_params(members)],
+                z)
+            mean = mean + torch.exp(0.5 * logvar) * self._rand(
+                index, (e, k, N_STATES), normal=True).reshape(r * e, k, N_STATES)
+            delta = self.target_norm.denormalize(mean, members).reshape(r, e, k, N_STATES)
+        else:
+            delta = self._delta(inp, index).reshape(r, e, k, N_STATES)
+        if ep == 1 and e > 1:  # "mean" propagation
+            delta = delta.mean(dim=1, keepdim=True)
+        return x + delta
+
+    # ------------------------------------------------------------------ planner API
+    @torch.inference_mode()
+    def predict(self, states: torch.Tensor, actions: torch.Tensor,
+                index: torch.Tensor | None = None) -> torch.Tensor:
+        """One step: states (R', K, 12), actions (R', K, 4) -> next states (R', K, 12).
+
+        Ensemble members are averaged (``mean`` propagation) regardless of the setting.
+        """
+        index = self._index(index, states.shape[0])
+        x = states.to(self.device, self.state_dtype)[:, None]
+        u = actions.to(self.device, self.state_dtype)[:, None]
+        return self._step(x, u, index)[:, 0]
+
+    def _index(self, index: torch.Tensor | Sequence[int] | None, n: int) -> torch.Tensor:
+        if index is None:
+            if n != self.n_robots:
+                raise ValueError(f"{n} states given for {self.n_robots} robots; pass index")
+            return torch.arange(self.n_robots)
+        idx = torch.as_tensor(index, dtype=torch.long).reshape(-1)
+        if idx.numel() != n:
+            raise ValueError(f"index has {idx.numel()} robots, states have {n}")
+        return idx
+
+    @torch.inference_mode()
+    def returns(self, states: torch.Tensor, actions: torch.Tensor,
+                reward: Callable[[Any, Any], Any],
+                index: torch.Tensor | Sequence[int] | None = None) -> torch.Tensor:
+        """Predicted summed reward of candidate sequences.
+
+        Args:
+            states: current states (R', 12).
+            actions: candidates (R', N, H, 4) in N.
+            reward: ``r(x, u)`` on torch tensors, applied to each predicted state.
+            index: which of the R robots the rows are (default: all, in order).
+
+        Returns:
+            (R', N) sum over the horizon of r(x_hat_{t+i+1}, u_{t+i}), mean over particles.
+        """
+        rp, n, h, _ = actions.shape
+        index = self._index(index, rp)
+        e = self.n_ensemble
+        particles = e if (self.propagation != "mean" and e > 1) else 1
+        acts = actions.to(self.device, self.state_dtype)
+        x = states.to(self.device, self.state_dtype)[:, None, None, :].expand(
+            rp, particles, n, N_STATES).contiguous()
+        total = torch.zeros(rp, n, device=self.device, dtype=self.state_dtype)
+        for t in range(h):
+            u = acts[:, None, :, t, :]
+            x = self._step(x, u.expand(rp, particles, n, u.shape[-1]), index)
+            total += reward(x, u).mean(dim=1)
+            if self.propagation == "random" and particles > 1 and t < h - 1:
+                perm = torch.argsort(self._rand(index, (n, e)), dim=-1)  # (R', N, E)
+                gather = perm.transpose(1, 2)[..., None].expand(rp, e, n, N_STATES)
+                x = torch.gather(x, 1, gather.to(x.device))
+        return total

@@ -1,0 +1,136 @@
+"""Save and load learned dynamics without pickle.
+
+Two files per model, side by side:
+
+* ``<name>.safetensors``: the network's tensors (``weights.k``, ``biases.k``, ``max_logvar``,
+  ``min_logvar``), float32;
+* ``<name>.json``: format version, architecture (:class:`~ionocraft.models.mlp.MLPSpec`),
+  robots and ensemble size, state inputs, propagation, and both normalisers.
+
+Loading checks every tensor's presence, shape and finiteness against the JSON; a corrupt,
+truncated or mismatched pair raises :class:`ModelFileError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ionocraft.models.dynamics import LearnedDynamics
+from ionocraft.models.mlp import EnsembleMLP, MLPSpec
+from ionocraft.models.normalize import Normalizer
+
+FORMAT = "ionocraft.learned_dynamics"
+VERSION = 1
+
+
+class ModelFileError(ValueError):
+    """A saved model is missing, corrupt, or does not match its description."""
+
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.suffix in (".safetensors", ".json"):
+        p = p.with_suffix("")
+    return p.with_suffix(".safetensors"), p.with_suffix(".json")
+
+
+def _tensor_dict(net: EnsembleMLP) -> dict[str, torch.Tensor]:
+    out: dict[str, torch.Tensor] = {}
+    for k, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+        out[f"weights.{k}"] = w.detach().float().contiguous().cpu()
+        out[f"biases.{k}"] = b.detach().float().contiguous().cpu()
+    out["max_logvar"] = net.max_logvar.detach().float().contiguous().cpu()
+    out["min_logvar"] = net.min_logvar.detach().float().contiguous().cpu()
+    return out
+
+
+def save_dynamics(dynamics: LearnedDynamics, path: str | Path,
+                  extra: dict[str, Any] | None = None) -> tuple[Path, Path]:
+    """Write ``<path>.safetensors`` and ``<path>.json``; returns both paths."""
+    from safetensors.torch import save_file
+
+    st, js = _paths(path)
+    st.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "spec": dynamics.net.spec.to_dict(),
+        "n_robots": dynamics.n_robots,
+        "n_ensemble": dynamics.n_ensemble,
+        "state_index": dynamics.state_index.tolist(),
+        "propagation": dynamics.propagation,
+        "sample": dynamics.sample,
+        "input_norm": dynamics.input_norm.to_dict(),
+        "target_norm": dynamics.target_norm.to_dict(),
+        "extra": extra or {},
+    }
+    tmp_st, tmp_js = st.with_name(st.name + ".tmp"), js.with_name(js.name + ".tmp")
+    save_file(_tensor_dict(dynamics.net), str(tmp_st), metadata={"format": FORMAT})
+    tmp_js.write_text(json.dumps(meta, indent=1))
+    tmp_st.replace(st)
+    tmp_js.replace(js)
+    return st, js
+
+
+def load_dynamics(path: str | Path, *, device: str = "cpu",
+                  generators: list[torch.Generator] | None = None) -> LearnedDynamics:
+    """Read a pair written by :func:`save_dynamics`; raises :class:`ModelFileError`."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    st, js = _paths(path)
+    for p in (st, js):
+        if not p.is_file():
+            raise ModelFileError(f"model file {p} does not exist")
+    try:
+        meta = json.loads(js.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ModelFileError(f"{js} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ModelFileError(f"{js} is not an ionocraft learned-dynamics description")
+    if meta.get("version") != VERSION:
+        raise ModelFileError(f"{js} has format version {meta.get('version')!r}; "
+                             f"this ionocraft reads version {VERSION}")
+    try:
+        tensors = load_file(str(st))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise ModelFileError(f"{st} is not a readable safetensors file: {exc}") from None
+    try:
+        spec = MLPSpec(**meta["spec"])
+        r, e = int(meta["n_robots"]), int(meta["n_ensemble"])
+        net = EnsembleMLP(spec, r * e, torch.Generator().manual_seed(0))
+        expected = _tensor_dict(net)
+        missing = sorted(set(expected) - set(tensors))
+        unexpected = sorted(set(tensors) - set(expected))
+        if missing or unexpected:
+            raise ModelFileError(f"{st} does not match {js.name}: missing tensors {missing}, "
+                                 f"unexpected tensors {unexpected}")
+        for name, ref in expected.items():
+            got = tensors[name]
+            if tuple(got.shape) != tuple(ref.shape):
+                raise ModelFileError(f"{st}: tensor {name!r} has shape {tuple(got.shape)}, "
+                                     f"{js.name} implies {tuple(ref.shape)}")
+            if not torch.isfinite(got).all():
+                raise ModelFileError(f"{st}: tensor {name!r} holds non-finite values")
+        with torch.no_grad():
+            for k in range(len(net.weights)):
+                net.weights[k].copy_(tensors[f"weights.{k}"])
+                net.biases[k].copy_(tensors[f"biases.{k}"])
+            net.max_logvar.copy_(tensors["max_logvar"])
+            net.min_logvar.copy_(tensors["min_logvar"])
+        net.eval()
+        for p in net.parameters():
+            p.requires_grad_(False)
+        return LearnedDynamics(net, Normalizer.from_dict(meta["input_norm"]),
+                               Normalizer.from_dict(meta["target_norm"]), meta["state_index"],
+                               r, e, propagation=meta["propagation"],
+                               sample=bool(meta.get("sample", False)),
+                               generators=generators, device=device)
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{js} does not describe a valid model: {exc}") from None

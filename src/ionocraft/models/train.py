@@ -1,0 +1,328 @@
+"""Training of batched probabilistic models: Gaussian NLL, minibatch Adam, per-member data.
+
+:func:`fit` trains all M members of an :class:`~ionocraft.models.mlp.EnsembleMLP` at once, each
+on its own dataset (robot r's transitions; with E > 1 ensemble members, a bootstrap resample of
+it). Every member gets exactly what an independent training would give it: its own shuffles
+(drawn from its robot's generator), ``epochs`` passes over its own data in minibatches of
+``batch_size`` (last one partial), and its own Adam state and step count. The members run
+together: one batched forward/backward per step, and :class:`BatchedAdam` skips members
+whose epoch is already over (members with less data finish earlier).
+
+:func:`train_dynamics` goes from per-robot :class:`~ionocraft.models.data.Transitions` to a
+:class:`~ionocraft.models.dynamics.LearnedDynamics` (fit normalisers, build, train from scratch).
+
+Paper defaults (``PAPER_TRAIN``, ``PAPER_MODEL``): Adam, lr 0.0025, batch 18, 17 epochs,
+3 hidden layers of width 250, a single model per robot, all 12 states as inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ionocraft.models.data import Transitions, input_index
+from ionocraft.models.dynamics import PROPAGATIONS, LearnedDynamics
+from ionocraft.models.mlp import ACTIVATIONS, EnsembleMLP, MLPSpec, gaussian_nll
+from ionocraft.models.normalize import Normalizer
+from ionocraft.params import N_ACTIONS, N_STATES
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimiser settings. ``logvar_reg`` weighs the PETS penalty sum(max_lv) - sum(min_lv)
+    (divided by the output width, since our NLL is a per-dimension mean)."""
+
+    lr: float = 0.0025
+    batch_size: int = 18
+    epochs: int = 17
+    betas: tuple[float, float] = (0.9, 0.999)
+    eps: float = 1e-8
+    weight_decay: float = 0.0
+    logvar_reg: float = 0.01
+    bootstrap: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ValueError(f"lr must be positive, got {self.lr!r}")
+        if self.batch_size < 1 or self.epochs < 0:
+            raise ValueError("batch_size must be >= 1 and epochs >= 0")
+        if not all(0 <= b < 1 for b in self.betas):
+            raise ValueError(f"betas must lie in [0, 1), got {self.betas!r}")
+        if self.weight_decay < 0 or self.logvar_reg < 0:
+            raise ValueError("weight_decay and logvar_reg must be >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and use of the per-robot models.
+
+    hidden, layers, activation: the MLP. ensemble: E members per robot (1 = paper).
+    inputs: ``"all"`` 12 states (paper) or ``"attitude"`` (theta, phi, omega) + 4 actions.
+    propagation: ``mean``/``random``/``fixed`` (ensembles). sample: add aleatoric noise.
+    """
+
+    hidden: int = 250
+    layers: int = 3
+    activation: str = "relu"
+    ensemble: int = 1
+    inputs: str | tuple[int, ...] = "all"
+    propagation: str = "mean"
+    sample: bool = False
+
+    def __post_init__(self) -> None:
+        if self.hidden < 1 or self.layers < 1 or self.ensemble < 1:
+            raise ValueError("hidden, layers and ensemble must be >= 1")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {self.activation!r}")
+        if self.propagation not in PROPAGATIONS:
+            raise ValueError(f"unknown propagation {self.propagation!r}; choose from "
+                             f"{PROPAGATIONS}")
+        input_index(self.inputs)
+
+    @property
+    def state_index(self) -> tuple[int, ...]:
+        return input_index(self.inputs)
+
+    def spec(self) -> MLPSpec:
+        return MLPSpec(len(self.state_index) + N_ACTIONS, N_STATES, self.hidden, self.layers,
+                       self.activation)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        if isinstance(self.inputs, tuple):
+            d["inputs"] = list(self.inputs)
+        return d
+
+
+PAPER_TRAIN = TrainConfig()
+PAPER_MODEL = ModelConfig()
+
+
+class BatchedAdam:
+    """Adam over parameters with a leading member axis; inactive members are left untouched.
+
+    Identical, member by member, to ``torch.optim.Adam`` run on each member separately (own
+    step count and bias correction; L2 ``weight_decay`` folded into the gradient): each
+    member's slice is handed to torch's fused Adam kernel as a parameter of its own, so one
+    kernel call updates all active members and skips the others.
+    """
+
+    def __init__(self, params: Sequence[torch.Tensor], n_members: int, lr: float,
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+                 weight_decay: float = 0.0) -> None:
+        self.params = list(params)
+        for p in self.params:
+            if p.shape[0] != n_members:
+                raise ValueError("every parameter needs a leading member axis of size "
+                                 f"{n_members}; got shape {tuple(p.shape)}")
+        self.n_members = int(n_members)
+        self.lr, self.betas, self.eps, self.weight_decay = lr, betas, eps, weight_decay
+        self.m = [torch.zeros_like(p) for p in self.params]
+        self.v = [torch.zeros_like(p) for p in self.params]
+        self.steps = [[torch.zeros((), dtype=torch.float32) for _ in range(n_members)]
+                      for _ in self.params]
+        self._views = [(p.detach().unbind(0), m.unbind(0), v.unbind(0))
+                       for p, m, v in zip(self.params, self.m, self.v, strict=True)]
+
+    @torch.no_grad()
+    def step(self, grads: Sequence[torch.Tensor], active: torch.Tensor) -> None:
+        """One Adam step for the members where ``active`` (M,) is True."""
+        from torch.optim.adam import adam
+
+        members = torch.nonzero(active).reshape(-1).tolist()
+        if not members:
+            return
+        ps, gs, ms, vs, ss = [], [], [], [], []
+        for (pv, mv, vv), g, st in zip(self._views, grads, self.steps, strict=True):
+            gv = g.unbind(0)
+            for k in members:
+                ps.append(pv[k])
+                gs.append(gv[k])
+                ms.append(mv[k])
+                vs.append(vv[k])
+                ss.append(st[k])
+        adam(ps, gs, ms, vs, [], ss, foreach=False, fused=True, capturable=False,
+             differentiable=False, grad_scale=None, found_inf=None, has_complex=False,
+             amsgrad=False, beta1=self.betas[0], beta2=self.betas[1], lr=self.lr,
+             weight_decay=self.weight_decay, eps=self.eps, maximize=False)
+
+
+@dataclass
+class FitResult:
+    """Per-epoch mean training NLL of each member, (epochs, M) (NaN where a member had no
+    data), and the number of optimiser steps."""
+
+    epoch_nll: NDArray[np.float64]
+    steps: int
+    member_rows: list[int] = field(default_factory=list)
+
+
+def _pad(arrays: Sequence[NDArray[np.float64]], width: int) -> torch.Tensor:
+    n = max([len(a) for a in arrays] + [1])
+    out = torch.zeros(len(arrays), n, width, dtype=torch.float32)
+    for i, a in enumerate(arrays):
+        if len(a):
+            out[i, : len(a)] = torch.as_tensor(a, dtype=torch.float32)
+    return out
+
+
+def fit(net: EnsembleMLP, inputs: Sequence[NDArray[np.float64]],
+        targets: Sequence[NDArray[np.float64]], config: TrainConfig,
+        generators: Sequence[torch.Generator], *, members_per_dataset: int = 1) -> FitResult:
+    """Train ``net`` in place on normalised data.
+
+    Args:
+        net: M = len(inputs) * members_per_dataset members (dataset-major).
+        inputs, targets: per dataset, (n_d, in_dim) and (n_d, out_dim), already normalised.
+        config: optimiser settings.
+        generators: one per dataset; all randomness of its members (bootstrap, shuffles).
+        members_per_dataset: E; with E > 1 and ``config.bootstrap`` each member trains on
+            its own resample (with replacement) of the dataset.
+    """
+    n_sets, e = len(inputs), int(members_per_dataset)
+    if len(targets) != n_sets or len(generators) != n_sets:
+        raise ValueError("inputs, targets and generators must have one entry per dataset")
+    if net.n_members != n_sets * e:
+        raise ValueError(f"net has {net.n_members} members; expected {n_sets} x {e}")
+    x_all = _pad(inputs, net.spec.in_dim)
+    y_all = _pad(targets, net.spec.out_dim)
+    sizes = [len(a) for a in inputs]
+    # rows[m]: which rows of its dataset member m trains on (bootstrap or identity)
+    rows: list[torch.Tensor] = []
+    for d in range(n_sets):
+        for _ in range(e):
+            n = sizes[d]
+            if e > 1 and config.bootstrap and n > 0:
+                rows.append(torch.randint(n, (n,), generator=generators[d]))
+            else:
+                rows.append(torch.arange(n))
+    m_total = n_sets * e
+    dataset_of = torch.arange(n_sets).repeat_interleave(e)
+    bs = config.batch_size
+    steps_per_epoch = max(1, math.ceil(max(sizes + [0]) / bs))
+    params = list(net.parameters())
+    opt = BatchedAdam(params, m_total, config.lr, config.betas, config.eps,
+                      config.weight_decay)
+    history = np.full((config.epochs, m_total), np.nan)
+    n_steps = 0
+    reg_scale = config.logvar_reg / net.spec.out_dim
+    for epoch in range(config.epochs):
+        order = torch.full((m_total, steps_per_epoch * bs), -1, dtype=torch.long)
+        for m in range(m_total):
+            n = len(rows[m])
+            if n:
+                order[m, :n] = rows[m][torch.randperm(n, generator=generators[m // e])]
+        order = order.reshape(m_total, steps_per_epoch, bs)
+        sums = torch.zeros(m_total, dtype=torch.float64)
+        counts = torch.zeros(m_total, dtype=torch.float64)
+        for s in range(steps_per_epoch):
+            idx = order[:, s]
+            valid = idx >= 0
+            cnt = valid.sum(dim=1)
+            active = cnt > 0
+            if not active.any():
+                break
+            xb = x_all[dataset_of[:, None], idx.clamp(min=0)]
+            yb = y_all[dataset_of[:, None], idx.clamp(min=0)]
+            mean, logvar = net(xb)
+            nll = gaussian_nll(mean, logvar, yb) * valid
+            per_member = nll.sum(dim=1) / cnt.clamp(min=1)
+            loss_m = per_member + reg_scale * net.logvar_bound_penalty()
+            loss = (loss_m * active).sum()
+            grads = torch.autograd.grad(loss, params)
+            opt.step(grads, active)
+            n_steps += 1
+            sums += nll.detach().sum(dim=1).double()
+            counts += cnt.double()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            history[epoch] = (sums / counts).numpy()
+    return FitResult(history, n_steps, [len(r) for r in rows])
+
+
+def _generator(seed_or_gen: torch.Generator | int) -> torch.Generator:
+    if isinstance(seed_or_gen, torch.Generator):
+        return seed_or_gen
+    g = torch.Generator()
+    g.manual_seed(int(seed_or_gen))
+    return g
+
+
+def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL,
+                   train: TrainConfig = PAPER_TRAIN,
+                   generators: Sequence[torch.Generator | int] | None = None, *,
+                   device: str = "cpu") -> tuple[LearnedDynamics, FitResult]:
+    """Fit one model (E members) per robot on that robot's transitions, from scratch.
+
+    Args:
+        data: R datasets (each at least one transition).
+        model, train: architecture and optimiser settings.
+        generators: one ``torch.Generator`` (or seed) per robot: initial weights, bootstrap,
+            shuffles and (for ``random`` propagation) planning-time draws.
+        device: where the returned dynamics plans (training runs on CPU).
+    """
+    r = len(data)
+    if r < 1:
+        raise ValueError("need data for at least one robot")
+    for i, d in enumerate(data):
+        if len(d) < 1:
+            raise ValueError(f"robot {i} has no transitions to train on")
+    gens = [_generator(g) for g in (generators if generators is not None else range(r))]
+    if len(gens) != r:
+        raise ValueError(f"need {r} generators, got {len(gens)}")
+    sidx = model.state_index
+    inputs = [d.inputs(sidx) for d in data]
+    targets = [d.targets() for d in data]
+    e = model.ensemble
+    in_norm = Normalizer.fit(inputs)
+    out_norm = Normalizer.fit(targets)
+    z_in = [((a - in_norm.mean[i].numpy()) / in_norm.std[i].numpy()) for i, a in
+            enumerate(inputs)]
+    z_out = [((a - out_norm.mean[i].numpy()) / out_norm.std[i].numpy()) for i, a in
+             enumerate(targets)]
+    member_gens = [g for g in gens for _ in range(e)]
+    net = EnsembleMLP(model.spec(), r * e, member_gens)
+    result = fit(net, z_in, z_out, train, gens, members_per_dataset=e)
+    net.eval()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    dyn = LearnedDynamics(net, in_norm.repeat_interleave(e), out_norm.repeat_interleave(e),
+                          sidx, r, e, propagation=model.propagation, sample=model.sample,
+                          generators=gens, device=device)
+    return dyn, result
+
+
+@torch.no_grad()
+def evaluate_nll(dynamics: LearnedDynamics, data: Sequence[Transitions],
+                 index: Sequence[int] | None = None, chunk: int = 8192) -> NDArray[np.float64]:
+    """Mean Gaussian NLL (nats per target dimension, normalised targets) of each robot's
+    model on ``data[i]`` (robot ``index[i]``); averaged over its ensemble members. NaN for an
+    empty dataset."""
+    index = list(range(len(data))) if index is None else list(index)
+    out = np.full(len(data), np.nan)
+    e = dynamics.n_ensemble
+    sidx = list(dynamics.state_index.tolist())
+    for i, (r, d) in enumerate(zip(index, data, strict=True)):
+        if len(d) == 0:
+            continue
+        members = dynamics.members(torch.tensor([r]))
+        total = 0.0
+        for start in range(0, len(d), chunk):
+            part = Transitions(d.states[start:start + chunk], d.actions[start:start + chunk],
+                               d.next_states[start:start + chunk])
+            x = torch.as_tensor(part.inputs(sidx), dtype=torch.float32)[None].expand(e, -1, -1)
+            y = torch.as_tensor(part.targets(), dtype=torch.float32)[None].expand(e, -1, -1)
+            z = dynamics.input_norm.normalize(x, members)
+            zy = dynamics.target_norm.normalize(y, members)
+            mean, logvar = dynamics.net(z, members)
+            total += float(gaussian_nll(mean, logvar, zy).sum()) / e
+        out[i] = total / len(d)
+    return out
