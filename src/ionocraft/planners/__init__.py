@@ -1,0 +1,72 @@
+"""Sampling MPC planners behind one small interface, batched over robots.
+
+Every planner implements :class:`Planner`: ``plan(states (R', 12), index) -> actions (R', 4)``
+(thruster forces in N) for R' of its R robots at once (``index`` says which; default all), and
+``reset()`` between flights. Candidates for all R' robots are evaluated together by a
+:class:`RolloutModel` -- a learned model (:class:`ionocraft.models.LearnedDynamics`) or the
+true simulator (:class:`~ionocraft.planners.oracle.TrueDynamics`) -- in one batched rollout.
+
+Randomness: one ``torch.Generator`` per robot, so robot r's plans do not depend on which other
+robots are planned with it (batched planning == per-robot planning).
+
+Modules: :mod:`~.random_shooting` (paper), :mod:`~.constrained` (discrete primitives, paper's
+mimic experiment), :mod:`~.cem`, :mod:`~.mppi`, :mod:`~.oracle` (true-dynamics rollouts).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike, NDArray
+
+
+@runtime_checkable
+class RolloutModel(Protocol):
+    """Evaluates candidate action sequences for some of R robots."""
+
+    n_robots: int
+
+    def returns(self, states: torch.Tensor, actions: torch.Tensor,
+                reward: Callable[[Any, Any], Any],
+                index: torch.Tensor | Sequence[int] | None = None) -> torch.Tensor:
+        """states (R', 12), actions (R', N, H, 4) N -> summed predicted reward (R', N)."""
+        ...
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """``plan(states (R', 12), index) -> forces (R', 4)``; ``reset()`` before a flight."""
+
+    n_robots: int
+
+    def reset(self, index: Sequence[int] | None = None) -> None: ...
+
+    def plan(self, states: ArrayLike, index: Sequence[int] | None = None) -> (
+        NDArray[np.float64]
+    ): ...
+
+
+def make_generators(seeds: Sequence[int]) -> list[torch.Generator]:
+    """One seeded CPU ``torch.Generator`` per robot."""
+    gens = []
+    for s in seeds:
+        g = torch.Generator()
+        g.manual_seed(int(s))
+        gens.append(g)
+    return gens
+
+
+from ionocraft.planners.cem import CEM  # noqa: E402
+from ionocraft.planners.constrained import ConstrainedShooting  # noqa: E402
+from ionocraft.planners.mppi import MPPI  # noqa: E402
+from ionocraft.planners.oracle import TrueDynamics  # noqa: E402
+from ionocraft.planners.random_shooting import RandomShooting  # noqa: E402
+
+PLANNERS: dict[str, type] = {"random": RandomShooting, "constrained": ConstrainedShooting,
+                             "cem": CEM, "mppi": MPPI}
+
+__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "Planner", "RandomShooting",
+           "RolloutModel", "TrueDynamics", "make_generators"]

@@ -1,0 +1,109 @@
+"""Shared machinery of the sampling planners: robot indices, per-robot draws, bounds."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike
+
+from ionocraft.params import N_ACTIONS
+from ionocraft.rewards import Reward, get_reward
+
+
+def _generators(rng: int | Sequence[torch.Generator], n_robots: int) -> list[torch.Generator]:
+    if isinstance(rng, int | np.integer):
+        seeds = np.random.SeedSequence(int(rng)).generate_state(n_robots, dtype=np.uint64)
+        gens = []
+        for s in seeds:
+            g = torch.Generator()
+            g.manual_seed(int(s) & ((1 << 63) - 1))
+            gens.append(g)
+        return gens
+    gens = list(rng)
+    if len(gens) != n_robots or not all(isinstance(g, torch.Generator) for g in gens):
+        raise ValueError(f"rng must be an int seed or {n_robots} torch.Generator objects")
+    return gens
+
+
+class SamplingPlanner:
+    """Base of the sampling planners (not a planner itself).
+
+    Args:
+        model: a :class:`~ionocraft.planners.RolloutModel` for ``n_robots`` robots.
+        reward: name in :data:`ionocraft.rewards.REWARDS` or ``r(x, u)`` on torch tensors.
+        horizon: H control steps.
+        n_candidates: N sequences evaluated per robot and planning step (per iteration).
+        low, high: per-thruster force bounds in N (scalars or 4 values).
+        rng: an int seed, or one ``torch.Generator`` per robot.
+        device: where sampled candidates live.
+    """
+
+    def __init__(self, model: Any, reward: str | Reward, *, horizon: int, n_candidates: int,
+                 low: ArrayLike, high: ArrayLike, rng: int | Sequence[torch.Generator],
+                 device: str | torch.device = "cpu") -> None:
+        if not hasattr(model, "returns") or not hasattr(model, "n_robots"):
+            raise ValueError("model must provide returns(states, actions, reward, index) "
+                             "and n_robots")
+        if int(horizon) < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if int(n_candidates) < 1:
+            raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
+        lo = np.broadcast_to(np.asarray(low, dtype=float), (N_ACTIONS,)).copy()
+        hi = np.broadcast_to(np.asarray(high, dtype=float), (N_ACTIONS,)).copy()
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (hi > lo).all()):
+            raise ValueError(f"need finite bounds with high > low, got {low!r}, {high!r}")
+        self.model = model
+        self.reward: Callable[[Any, Any], Any] = get_reward(reward)
+        self.horizon = int(horizon)
+        self.n_candidates = int(n_candidates)
+        self.n_robots = int(model.n_robots)
+        self.device = torch.device(device)
+        self.low = torch.as_tensor(lo, dtype=torch.float32)
+        self.high = torch.as_tensor(hi, dtype=torch.float32)
+        self.generators = _generators(rng, self.n_robots)
+        self.last_returns: torch.Tensor | None = None
+
+    def _index(self, index: Sequence[int] | None, n: int) -> torch.Tensor:
+        if index is None:
+            if n != self.n_robots:
+                raise ValueError(f"{n} states for {self.n_robots} robots; pass index")
+            return torch.arange(self.n_robots)
+        idx = torch.as_tensor(np.asarray(index, dtype=np.int64)).reshape(-1)
+        if idx.numel() != n:
+            raise ValueError(f"index names {idx.numel()} robots but {n} states were given")
+        if idx.numel() and (idx.min() < 0 or idx.max() >= self.n_robots):
+            raise ValueError(f"robot index out of range [0, {self.n_robots})")
+        return idx
+
+    def _states(self, states: ArrayLike) -> torch.Tensor:
+        x = torch.as_tensor(np.asarray(states, dtype=np.float64)).reshape(-1, 12)
+        if not torch.isfinite(x).all():
+            raise ValueError("states must be finite")
+        return x
+
+    def _rand(self, index: torch.Tensor, shape: tuple[int, ...]) -> torch.Tensor:
+        """U(0, 1) draws (R', *shape), robot i from its own generator (CPU, float32)."""
+        return torch.stack([torch.rand(shape, generator=self.generators[int(i)])
+                            for i in index])
+
+    def _randn(self, index: torch.Tensor, shape: tuple[int, ...]) -> torch.Tensor:
+        return torch.stack([torch.randn(shape, generator=self.generators[int(i)])
+                            for i in index])
+
+    def _randint(self, index: torch.Tensor, high: int, shape: tuple[int, ...]) -> torch.Tensor:
+        return torch.stack([torch.randint(high, shape, generator=self.generators[int(i)])
+                            for i in index])
+
+    def _evaluate(self, x: torch.Tensor, actions: torch.Tensor, index: torch.Tensor) -> (
+        torch.Tensor
+    ):
+        ret = self.model.returns(x, actions.to(self.device), self.reward, index).float().cpu()
+        ret = torch.nan_to_num(ret, nan=-torch.inf)
+        self.last_returns = ret
+        return ret
+
+    def reset(self, index: Sequence[int] | None = None) -> None:
+        """Forget warm starts (no-op for memoryless planners)."""
