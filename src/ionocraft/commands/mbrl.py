@@ -1,0 +1,136 @@
+"""``ionocraft mbrl``: model-based RL trials on many robots, with reference runs and figures.
+
+Example (the paper's learning curve, one condition)::
+
+    ionocraft mbrl --preset paper --condition nominal --robots 25 --trials 10 \\
+        --planner random --reward sliding --seed 0 --out results/mbrl/nominal
+
+Writes trials.csv, references.csv, summary.csv, config.json, flights/ and models/ into
+``--out`` (see :mod:`ionocraft.experiments.mbrl`) and draws the figures from those files.
+``--replot DIR [DIR ...]`` redraws figures from finished runs without running anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("mbrl", help="model-based RL trials (probabilistic models + sampling MPC)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
+    p.add_argument("--condition", default="nominal", choices=["nominal", "variation", "attitude"])
+    p.add_argument("--robots", type=int, default=25, help="robots (agents) R (default 25)")
+    p.add_argument("--trials", type=int, default=10, help="MPC trials after trial 0 (default 10)")
+    p.add_argument("--steps", type=int, default=1000, help="control steps per trial (1000)")
+    p.add_argument("--planner", default="random", choices=["random", "constrained", "cem",
+                                                          "mppi"])
+    p.add_argument("--reward", default="sliding", choices=["sliding", "naive", "yaw"])
+    p.add_argument("--candidates", type=int, default=None,
+                   help="N candidates per iteration (default 500; cem 100; constrained 500, "
+                        "0 = all P^H)")
+    p.add_argument("--horizon", type=int, default=5)
+    p.add_argument("--iterations", type=int, default=None, help="CEM / MPPI iterations")
+    p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra planner argument, e.g. n_elites=10 (repeatable; JSON values)")
+    p.add_argument("--ensemble", type=int, default=1, help="ensemble members per robot (1)")
+    p.add_argument("--propagation", default="mean", choices=["mean", "random", "fixed"])
+    p.add_argument("--inputs", default="all", choices=["all", "attitude"],
+                   help="model inputs: all 12 states (paper) or theta, phi, omega")
+    p.add_argument("--hidden", type=int, default=250)
+    p.add_argument("--layers", type=int, default=3)
+    p.add_argument("--epochs", type=int, default=17)
+    p.add_argument("--oracle", action="store_true",
+                   help="plan with the true simulator instead of a learned model")
+    p.add_argument("--references", default="hover,random,lie_bracket,oracle",
+                   help="comma-separated reference runs ('' for none)")
+    p.add_argument("--keep-models", default="last", choices=["all", "last", "none"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu or cuda[:n] (planning)")
+    p.add_argument("--out", default="results/mbrl", help="output folder")
+    p.add_argument("--replot", nargs="+", metavar="DIR", default=None,
+                   help="only redraw the figures of finished runs (first DIR gets them)")
+    p.set_defaults(func=run)
+
+
+def _options(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--planner-option must be KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def build_config(args: argparse.Namespace) -> Any:
+    from ionocraft.mbrl import MBRLConfig, PlannerConfig
+    from ionocraft.models import ModelConfig, TrainConfig
+
+    opts = _options(args.planner_option)
+    if args.iterations is not None:
+        if args.planner not in ("cem", "mppi"):
+            raise ValueError("--iterations applies to cem and mppi only")
+        opts["iterations"] = args.iterations
+    n = args.candidates if args.candidates is not None else (
+        100 if args.planner == "cem" else 500)
+    planner = PlannerConfig(args.planner, args.horizon, n, opts)
+    model = ModelConfig(hidden=args.hidden, layers=args.layers, ensemble=args.ensemble,
+                        inputs=args.inputs, propagation=args.propagation)
+    return MBRLConfig(preset=args.preset, condition=args.condition, n_robots=args.robots,
+                      n_trials=args.trials, max_steps=args.steps, reward=args.reward,
+                      planner=planner, model=model, train=TrainConfig(epochs=args.epochs),
+                      oracle=args.oracle, seed=args.seed, device=args.device)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from ionocraft.report.mbrl_plots import plot_run
+
+    console = Console()
+    if args.replot:
+        figs = plot_run([Path(d) for d in args.replot], Path(args.replot[0]) / "figures")
+        for f in figs:
+            console.print(f"figure: {f}")
+        return 0
+    from ionocraft.experiments.mbrl import run_experiment
+
+    config = build_config(args)
+    refs = [r for r in args.references.split(",") if r]
+    out = Path(args.out)
+    console.print(f"[bold]ionocraft mbrl[/bold]: {config.condition}, R = {config.n_robots}, "
+                  f"{config.n_trials} trials, planner {config.planner.name}, reward "
+                  f"{config.reward}, seed {config.seed} -> {out}")
+
+    def progress(event: str, info: dict[str, Any]) -> None:
+        if event == "reference":
+            for s in info["summary"]:
+                console.print(f"reference {s['controller']:>22s}: median yaw rate "
+                              f"{s['median']:6.2f} deg/s, max {s['max']:6.2f}, crash rate "
+                              f"{s['crash_rate']:.0%}")
+            return
+        table = Table(title=f"trial {info['trial']}", show_edge=False)
+        for col in ("controller", "median deg/s", "p95", "max", "published median",
+                    "crashes", "flight s", "model data s", "train s"):
+            table.add_column(col, justify="right")
+        for s in info["summary"]:
+            table.add_row(s["controller"], f"{s['median']:.2f}", f"{s['p95']:.2f}",
+                          f"{s['max']:.2f}", f"{s['published_median']:.2f}",
+                          f"{s['crash_rate']:.0%}", f"{s['mean_flight_time_s']:.2f}",
+                          f"{s['model_data_s_median']:.1f}", f"{info['train_s']:.1f}")
+        console.print(table)
+
+    run_experiment(config, out, references=refs, keep_models=args.keep_models,
+                   progress=progress)
+    figs = plot_run([out], out / "figures")
+    for f in figs:
+        console.print(f"figure: {f}")
+    return 0

@@ -1,0 +1,243 @@
+"""MBRL experiments: run trials and references, write tidy tables and the configuration.
+
+:func:`run_experiment` writes into one folder::
+
+    config.json           the full configuration (MBRLConfig + references), nothing else
+    run_info.json         versions, threads, wall-clock times (not part of the numbers)
+    trials.csv            one row per robot and trial (see ionocraft.mbrl for the columns)
+    references.csv        one row per robot and reference flight (hover, random, Lie bracket,
+                          oracle MPC; Lie bracket also noise-free)
+    summary.csv           per controller and trial: median, percentiles, max, crash rate
+    flights/trial_K.npz   states, actions, chosen primitives, steps of every robot's flight
+    flights/ref_NAME.npz  the same for each reference
+    models/trial_K.*      the model flown in trial K (safetensors + JSON), if kept
+
+Files are rewritten after every trial, so a run that is stopped leaves complete tables of
+the trials it finished. Figures are drawn from these files (:mod:`ionocraft.report.mbrl_plots`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ionocraft.mbrl import (
+    REFERENCES,
+    Flights,
+    MBRLConfig,
+    MBRLRun,
+    TrialResult,
+    run_mbrl,
+    run_reference,
+    summarize,
+)
+
+Progress = Callable[[str, dict[str, Any]], None]
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:
+    """Write dict rows as CSV (columns: union of keys, first-seen order), atomically."""
+    path = Path(path)
+    cols: list[str] = []
+    for r in rows:
+        for k in r:
+            if k not in cols:
+                cols.append(k)
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(r.get(k, "")) for k in cols})
+    _atomic_write(path, buf.getvalue())
+    return path
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def read_csv(path: str | Path) -> list[dict[str, Any]]:
+    """Rows of a CSV written by :func:`write_csv`, numbers and booleans parsed."""
+    with open(path, newline="") as fh:
+        return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _parse(v: str) -> Any:
+    if v in ("True", "False"):
+        return v == "True"
+    try:
+        return int(v)
+    except ValueError:
+        pass
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def _save_npz(path: Path, flights: Flights) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez_compressed(tmp, **flights.to_arrays())
+    os.replace(tmp, path)
+
+
+def load_flights(path: str | Path) -> Flights:
+    with np.load(path) as d:
+        return Flights.from_arrays(d)
+
+
+def run_experiment(config: MBRLConfig, out: str | Path, *,
+                   references: Sequence[str] = REFERENCES, reference_trials: int | None = None,
+                   oracle_trials: int = 1, keep_models: str = "last",
+                   progress: Progress | None = None) -> Path:
+    """Run ``config`` and its references, writing the files listed in the module docstring.
+
+    Args:
+        config: the MBRL run.
+        out: output folder (created).
+        references: any of ``hover``, ``random``, ``lie_bracket``, ``oracle``.
+        reference_trials: flights per robot for hover/random/Lie bracket, flown with the start
+            states and noise streams of MPC trials 1..K (default K = n_trials).
+        oracle_trials: flights per robot of the oracle MPC (it plans with the simulator).
+        keep_models: ``"all"`` (every trial's model), ``"last"`` or ``"none"``.
+        progress: ``progress(event, info)`` callback (events ``reference``, ``trial``).
+    """
+    from ionocraft.models import save_dynamics
+
+    if keep_models not in ("all", "last", "none"):
+        raise ValueError(f"keep_models must be 'all', 'last' or 'none', got {keep_models!r}")
+    unknown = sorted(set(references) - set(REFERENCES))
+    if unknown:
+        raise ValueError(f"unknown reference(s) {unknown}; choose from {list(REFERENCES)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    k_ref = config.n_trials if reference_trials is None else int(reference_trials)
+    k_ref = max(1, k_ref)
+    full_config = {"mbrl": config.to_dict(), "references": list(references),
+                   "reference_trials": k_ref, "oracle_trials": int(oracle_trials),
+                   "params": config.params.to_dict()}
+    _atomic_write(out / "config.json", json.dumps(full_config, indent=2, sort_keys=True))
+    import torch
+
+    info: dict[str, Any] = {"python": platform.python_version(), "torch": torch.__version__,
+                            "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
+                            "started": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": {}}
+    _atomic_write(out / "run_info.json", json.dumps(info, indent=2))
+    ref_records: list[dict[str, Any]] = []
+    for kind in references:
+        t0 = time.perf_counter()
+        trials = range(1, (oracle_trials if kind == "oracle" else k_ref) + 1)
+        recs, fls = run_reference(kind, config, list(trials))
+        ref_records += recs
+        _save_npz(out / "flights" / f"ref_{kind}.npz", fls[0])
+        if kind == "lie_bracket":  # the paper's "ideal" line: no noise
+            recs0, fls0 = run_reference(kind, config, [1], noise=False)
+            ref_records += recs0
+            _save_npz(out / "flights" / f"ref_{kind}_noise_free.npz", fls0[0])
+        info["wall_s"][f"ref_{kind}"] = time.perf_counter() - t0
+        write_csv(out / "references.csv", ref_records)
+        _atomic_write(out / "run_info.json", json.dumps(info, indent=2))
+        if progress:
+            progress("reference", {"kind": kind, "summary": summarize(
+                [r for r in ref_records if r["controller"] == kind])})
+
+    t_start = time.perf_counter()
+
+    def on_trial(res: TrialResult, run: MBRLRun) -> None:
+        _save_npz(out / "flights" / f"trial_{res.trial}.npz", res.flights)
+        if res.dynamics is not None and keep_models != "none":
+            name = f"trial_{res.trial}" if keep_models == "all" else "last"
+            save_dynamics(res.dynamics, out / "models" / name, extra={"trial": res.trial})
+        write_csv(out / "trials.csv", run.records)
+        write_csv(out / "summary.csv", summarize(run.records) + summarize(ref_records))
+        info["wall_s"][f"trial_{res.trial}"] = time.perf_counter() - t_start
+        _atomic_write(out / "run_info.json", json.dumps(info, indent=2))
+        if progress:
+            progress("trial", {"trial": res.trial, "train_s": res.train_s,
+                               "summary": summarize(res.records)})
+
+    if not ref_records:
+        write_csv(out / "references.csv", [])
+    run_mbrl(config, on_trial=on_trial)
+    info["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
+    _atomic_write(out / "run_info.json", json.dumps(info, indent=2))
+    return out
+
+
+def load_config(path: str | Path) -> MBRLConfig:
+    """The MBRLConfig of a run folder (or its config.json)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "config.json"
+    d = json.loads(p.read_text())
+    return MBRLConfig.from_dict(d["mbrl"])
+
+
+# --------------------------------------------------------------------------- analysis
+def primitive_similarity(chosen: Sequence[str], reference: Sequence[str],
+                         cycle: Sequence[str] = ("+pitch", "+roll", "-pitch", "-roll")) -> (
+    dict[str, Any]
+):
+    """How closely a primitive sequence follows a Lie-bracket sequence.
+
+    ``match``: the largest fraction of steps at which ``chosen`` equals the reference after
+    relabelling the reference by one of the 8 symmetries of the 4-cycle (4 rotations, i.e.
+    which primitive the cycle starts from, times 2 directions, i.e. which way the robot
+    yaws) and shifting it by up to one hold period in time. Both the cycle's phase and its
+    direction are free for an MPC, so they are not held against it. ``transition``: of the
+    steps where ``chosen`` switches between two cycle primitives, the fraction that moves to
+    a neighbour of the cycle (the Lie-bracket pattern) rather than to the opposite primitive.
+    """
+    cyc = list(cycle)
+    n = min(len(chosen), len(reference))
+    chosen, reference = list(chosen)[:n], list(reference)[:n]
+    best, best_map = 0.0, None
+    hold = 1
+    for k in range(1, n):
+        if reference[k] != reference[0]:
+            hold = k
+            break
+    for direction in (1, -1):
+        for rot in range(len(cyc)):
+            mapping = {c: cyc[(direction * i + rot) % len(cyc)] for i, c in enumerate(cyc)}
+            for shift in range(-hold, hold + 1):
+                ref = [mapping.get(reference[min(max(k - shift, 0), n - 1)],
+                                   reference[min(max(k - shift, 0), n - 1)]) for k in range(n)]
+                m = float(np.mean([a == b for a, b in zip(chosen, ref, strict=True)])) if n else 0
+                if m > best:
+                    best, best_map = m, (direction, rot, shift)
+    switches = [(a, b) for a, b in zip(chosen[:-1], chosen[1:], strict=True)
+                if a != b and a in cyc and b in cyc]
+    neighbour = [abs(cyc.index(a) - cyc.index(b)) in (1, len(cyc) - 1) for a, b in switches]
+    return {"match": best, "alignment": best_map, "n_steps": n,
+            "transition": float(np.mean(neighbour)) if neighbour else float("nan"),
+            "n_switches": len(switches)}
+
+
+def similarity_null(reference: Sequence[str], names: Sequence[str], n_draws: int = 2000,
+                    seed: int = 0) -> dict[str, float]:
+    """:func:`primitive_similarity` of uniformly random primitive sequences (chance level)."""
+    rng = np.random.default_rng(seed)
+    vals = [primitive_similarity([names[i] for i in rng.integers(len(names), size=len(
+        reference))], reference)["match"] for _ in range(n_draws)]
+    return {"mean": float(np.mean(vals)), "p95": float(np.percentile(vals, 95))}

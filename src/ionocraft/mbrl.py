@@ -1,0 +1,657 @@
+"""Model-based RL trials on many robots (paper Sec. "Data-driven Control: MBRL").
+
+R independent agents -- one robot and one learned model each -- are simulated and planned
+together in one process. Trial 0 flies random actions; every later trial first retrains each
+robot's model from scratch on all of that robot's data so far, then flies an MPC flight of up
+to ``max_steps`` control steps (1000 = 10 s), stopping a robot at a crash
+(|theta| or |phi| > 45 deg).
+
+Unit of work. :func:`run_trial` is one trial for all robots: its inputs are the configuration,
+the trial index and each robot's data so far (plain arrays); its outputs are the flights (plain
+arrays), the per-robot records and the model it trained. Every random draw of trial k of robot
+r comes from a ``numpy.random.SeedSequence(seed, spawn_key=(r, k, purpose))`` stream, never
+from state carried between trials, so
+
+* a run killed after trial k resumes from the saved flights of trials 0..k alone (data arrays;
+  the weights are saved too, but can be re-derived);
+* robot r's numbers do not depend on which other robots share its process (per-robot
+  generators everywhere, and batched training/planning equal per-robot training/planning), so
+  units of work ``robot x condition x seed`` can run anywhere (e.g. on Ray) and be merged.
+
+Conditions: ``nominal`` (symmetric nominal inertia, start at rest), ``variation`` (I_xx, I_yy
+each x U(0.85, 1.15) per robot, kept for all its trials; initial roll/pitch U(+-a) each
+trial), ``attitude`` (nominal inertia, random initial roll/pitch; the paper's mimic run).
+
+Per robot and trial we record (DESIGN.md definitions): ``yaw_rate_deg_s`` = |psi_end -
+psi_start| / flight time; ``published_metric_deg_s`` = max|psi| over the flight / 10 s;
+``flight_time_s``; ``crashed``; ``model_data_s`` (seconds of data the flown model was trained
+on) and ``data_s`` (after this trial); ``train_nll`` (flown model on its training data) and
+``test_nll`` (on this trial's new data, which it never saw).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ionocraft.models import (
+    PAPER_MODEL,
+    PAPER_TRAIN,
+    LearnedDynamics,
+    ModelConfig,
+    TrainConfig,
+    Transitions,
+    evaluate_nll,
+    train_dynamics,
+)
+from ionocraft.params import N_ACTIONS, N_STATES, PHI, PSI, THETA, IonocraftParams, get_preset
+from ionocraft.planners import CEM, MPPI, ConstrainedShooting, RandomShooting, TrueDynamics
+from ionocraft.rewards import crashed, get_reward
+from ionocraft.robots import RobotBatch, initial_states
+from ionocraft.sim import BatchSimulator
+
+CONDITIONS: dict[str, tuple[bool, bool]] = {
+    "nominal": (False, False),
+    "variation": (True, True),
+    "attitude": (False, True),
+}
+"""condition -> (inertia variation, random initial roll/pitch)."""
+
+PLANNER_NAMES = ("random", "constrained", "cem", "mppi")
+# purposes of the seed streams
+_ROBOT, _INIT, _NOISE, _ACT, _MODEL = range(5)
+
+
+# --------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner choice and its settings.
+
+    name: ``random`` | ``constrained`` | ``cem`` | ``mppi``. horizon: H. n_candidates: N per
+    iteration (for ``constrained``, 0 = all P^H sequences). options: extra keyword arguments of
+    the planner class (e.g. ``iterations``, ``n_elites``, ``temperature``). primitives: name in
+    ``ionocraft.control.lie_bracket.PRIMITIVE_SETS`` (``constrained`` only). force_range_N:
+    per-thruster sampling range; None = the preset's ``planner_force_range_N``.
+    """
+
+    name: str = "random"
+    horizon: int = 5
+    n_candidates: int = 500
+    options: dict[str, Any] = field(default_factory=dict)
+    primitives: str = "published"
+    force_range_N: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in PLANNER_NAMES:
+            raise ValueError(f"unknown planner {self.name!r}; choose from {PLANNER_NAMES}")
+        if self.horizon < 1:
+            raise ValueError(f"planner horizon must be >= 1, got {self.horizon}")
+        if self.n_candidates < (0 if self.name == "constrained" else 1):
+            raise ValueError(f"n_candidates must be >= 1, got {self.n_candidates}")
+
+
+@dataclass(frozen=True)
+class MBRLConfig:
+    """Everything that decides a run's numbers (serialised to JSON beside the results).
+
+    preset: parameter preset name. condition: ``nominal`` | ``variation`` | ``attitude``.
+    n_robots: R agents. n_trials: MPC trials after the random trial 0. max_steps: control steps
+    per trial (1000 = 10 s). random_steps: length of trial 0 (default ``max_steps``).
+    reward: ``sliding`` | ``naive`` | ``yaw``. planner, model, train: see their classes.
+    oracle: plan with the true simulator (noise off) instead of a learned model -- no training.
+    seed: root of every random stream. noise_std: state noise (None = preset's, 0.01).
+    device: where the model plans (training runs on CPU).
+    """
+
+    preset: str = "paper"
+    condition: str = "nominal"
+    n_robots: int = 25
+    n_trials: int = 10
+    max_steps: int = 1000
+    random_steps: int | None = None
+    reward: str = "sliding"
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    model: ModelConfig = PAPER_MODEL
+    train: TrainConfig = PAPER_TRAIN
+    oracle: bool = False
+    seed: int = 0
+    noise_std: float | None = None
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.condition not in CONDITIONS:
+            raise ValueError(f"unknown condition {self.condition!r}; choose from "
+                             f"{sorted(CONDITIONS)}")
+        if self.n_robots < 1:
+            raise ValueError(f"n_robots must be >= 1, got {self.n_robots}")
+        if self.n_trials < 0:
+            raise ValueError(f"n_trials must be >= 0, got {self.n_trials}")
+        if self.max_steps < 1 or (self.random_steps is not None and self.random_steps < 1):
+            raise ValueError("max_steps and random_steps must be >= 1")
+        if self.noise_std is not None and self.noise_std < 0:
+            raise ValueError("noise_std must be >= 0")
+        get_reward(self.reward)
+        get_preset(self.preset)
+        if self.seed < 0:
+            raise ValueError("seed must be >= 0")
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise ValueError(f"device must be 'cpu' or 'cuda[:n]', got {self.device!r}")
+
+    @property
+    def params(self) -> IonocraftParams:
+        p = get_preset(self.preset)
+        return p if self.noise_std is None else p.replace(noise_std=self.noise_std)
+
+    @property
+    def force_range_N(self) -> tuple[float, float]:
+        r = self.planner.force_range_N
+        return tuple(r) if r is not None else self.params.planner_force_range_N  # type: ignore
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MBRLConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown MBRL config key(s) {unknown}; known: {sorted(known)}")
+        d = dict(d)
+        if isinstance(d.get("planner"), dict):
+            pd = dict(d["planner"])
+            if pd.get("force_range_N") is not None:
+                pd["force_range_N"] = tuple(pd["force_range_N"])
+            d["planner"] = PlannerConfig(**pd)
+        if isinstance(d.get("model"), dict):
+            md = dict(d["model"])
+            if isinstance(md.get("inputs"), list):
+                md["inputs"] = tuple(md["inputs"])
+            d["model"] = ModelConfig(**md)
+        if isinstance(d.get("train"), dict):
+            td = dict(d["train"])
+            if "betas" in td:
+                td["betas"] = tuple(td["betas"])
+            d["train"] = TrainConfig(**td)
+        return cls(**d)
+
+    def with_(self, **changes: Any) -> MBRLConfig:
+        return replace(self, **changes)
+
+
+def paper_config(**changes: Any) -> MBRLConfig:
+    """The paper's settings: R = 25, 10 trials of 1000 steps, random shooting N = 500, H = 5,
+    sliding reward, 3x250 MLP, Adam 0.0025 / batch 18 / 17 epochs, ``paper`` preset."""
+    return MBRLConfig(**changes)
+
+
+# --------------------------------------------------------------------------- seeding
+def seed_sequence(seed: int, robot: int, trial: int, purpose: int) -> np.random.SeedSequence:
+    """The stream of one robot, trial and purpose (independent of R and of other robots)."""
+    return np.random.SeedSequence(int(seed), spawn_key=(int(robot), int(trial), int(purpose)))
+
+
+def np_rng(seed: int, robot: int, trial: int, purpose: int) -> np.random.Generator:
+    return np.random.default_rng(seed_sequence(seed, robot, trial, purpose))
+
+
+def torch_generator(seed: int, robot: int, trial: int, purpose: int) -> torch.Generator:
+    s = seed_sequence(seed, robot, trial, purpose).generate_state(2, dtype=np.uint32)
+    g = torch.Generator()
+    g.manual_seed((int(s[0]) << 31) ^ int(s[1]))
+    return g
+
+
+def build_robots(config: MBRLConfig, robots: Sequence[int] | None = None) -> RobotBatch:
+    """The run's robots (one per agent); with inertia variation each robot's own draw."""
+    params = config.params
+    ids = range(config.n_robots) if robots is None else robots
+    inertia_var, _ = CONDITIONS[config.condition]
+    if not inertia_var:
+        return RobotBatch.nominal(params, len(list(ids)))
+    parts = [RobotBatch.sample(params, 1, np_rng(config.seed, r, 0, _ROBOT)) for r in ids]
+    return RobotBatch(params, np.concatenate([p.inertia for p in parts]),
+                      np.concatenate([p.mass_kg for p in parts]),
+                      np.concatenate([p.beta for p in parts]))
+
+
+def initial_state_batch(config: MBRLConfig, trial: int,
+                        robots: Sequence[int] | None = None) -> NDArray[np.float64]:
+    """(R, 12) start states of ``trial``: at rest, or with random roll/pitch (condition)."""
+    params = config.params
+    ids = list(range(config.n_robots) if robots is None else robots)
+    _, random_att = CONDITIONS[config.condition]
+    if not random_att:
+        return initial_states(params, len(ids))
+    return np.concatenate([initial_states(params, 1, np_rng(config.seed, r, trial, _INIT),
+                                          random_attitude=True) for r in ids])
+
+
+# --------------------------------------------------------------------------- controllers
+class Controller:
+    """``act(states (k, 12), index (k,)) -> forces (k, 4)`` for the k robots still flying."""
+
+    name = "controller"
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        raise NotImplementedError
+
+    def choices(self) -> NDArray[np.int64] | None:
+        """Index of the primitive chosen at the last step (constrained planner), else None."""
+        return None
+
+
+class RandomController(Controller):
+    """Each thruster U(low, high) every step, from each robot's own generator."""
+
+    name = "random"
+
+    def __init__(self, low: float, high: float, rngs: Sequence[np.random.Generator]) -> None:
+        self.low, self.high, self.rngs = low, high, list(rngs)
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return np.stack([self.rngs[int(r)].uniform(self.low, self.high, N_ACTIONS)
+                         for r in index]) if len(index) else np.zeros((0, N_ACTIONS))
+
+
+class ConstantController(Controller):
+    """The same forces for every robot and step (hover: m g / 4 per thruster)."""
+
+    def __init__(self, forces: Sequence[float], name: str = "hover") -> None:
+        self.forces = np.asarray(forces, dtype=float).reshape(N_ACTIONS)
+        self.name = name
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return np.repeat(self.forces[None], len(index), axis=0)
+
+
+class PlannerController(Controller):
+    """A planner of :mod:`ionocraft.planners` as a controller."""
+
+    name = "mpc"
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
+
+    def reset(self) -> None:
+        self.planner.reset()
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return np.asarray(self.planner.plan(states, index), dtype=float)
+
+    def choices(self) -> NDArray[np.int64] | None:
+        return getattr(self.planner, "last_choice", None)
+
+
+class OpenLoopController(Controller):
+    """An open-loop controller with ``reset()`` and ``act(states (B, 12)) -> (B, 4)`` that
+    acts on all robots in step (e.g. ``LieBracketController``)."""
+
+    def __init__(self, ctrl: Any, n_robots: int, name: str = "lie_bracket") -> None:
+        self.ctrl, self.n_robots, self.name = ctrl, n_robots, name
+
+    def reset(self) -> None:
+        self.ctrl.reset()
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        u = np.asarray(self.ctrl.act(np.zeros((self.n_robots, N_STATES))), dtype=float)
+        return u[np.asarray(index, dtype=np.int64)]
+
+
+def primitive_set(name: str = "published") -> dict[str, tuple[float, float, float, float]]:
+    """The Lie-bracket primitive set (``ionocraft.control.lie_bracket.PRIMITIVE_SETS``)."""
+    from ionocraft.control.lie_bracket import PRIMITIVE_SETS
+
+    try:
+        return dict(PRIMITIVE_SETS[name])
+    except KeyError:
+        raise ValueError(f"unknown primitive set {name!r}; choose from "
+                         f"{sorted(PRIMITIVE_SETS)}") from None
+
+
+def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Generator]) -> Any:
+    """The configured planner over ``model`` (learned or true dynamics)."""
+    pc = config.planner
+    lo, hi = config.force_range_N
+    common: dict[str, Any] = {"horizon": pc.horizon, "rng": list(generators),
+                              "device": config.device if not config.oracle else "cpu"}
+    opts = dict(pc.options)
+    if pc.name == "random":
+        return RandomShooting(model, config.reward, n_candidates=pc.n_candidates, low=lo,
+                              high=hi, **common, **opts)
+    if pc.name == "constrained":
+        return ConstrainedShooting(model, config.reward, primitives=primitive_set(pc.primitives),
+                                   n_candidates=pc.n_candidates or None, **common, **opts)
+    cls = CEM if pc.name == "cem" else MPPI
+    return cls(model, config.reward, n_candidates=pc.n_candidates, low=lo, high=hi, **common,
+               **opts)
+
+
+# --------------------------------------------------------------------------- flights
+@dataclass
+class Flights:
+    """R flights of up to T steps: ``states`` (R, T + 1, 12) (NaN after the end), ``actions``
+    (R, T, 4) N, ``choices`` (R, T) primitive indices (-1 = none), ``steps`` (R,) control
+    steps flown, ``crashed`` (R,), ``plan_ms`` mean controller time per step and robot."""
+
+    states: NDArray[np.float64]
+    actions: NDArray[np.float64]
+    choices: NDArray[np.int64]
+    steps: NDArray[np.int64]
+    crashed: NDArray[np.bool_]
+    plan_ms: float = float("nan")
+
+    def transitions(self, r: int) -> Transitions:
+        n = int(self.steps[r])
+        return Transitions.from_flight(self.states[r, : n + 1], self.actions[r, :n])
+
+    def to_arrays(self) -> dict[str, NDArray[Any]]:
+        return {"states": self.states, "actions": self.actions, "choices": self.choices,
+                "steps": self.steps, "crashed": self.crashed,
+                "plan_ms": np.asarray(self.plan_ms)}
+
+    @classmethod
+    def from_arrays(cls, d: Any) -> Flights:
+        return cls(np.asarray(d["states"]), np.asarray(d["actions"]),
+                   np.asarray(d["choices"]), np.asarray(d["steps"]),
+                   np.asarray(d["crashed"]), float(np.asarray(d["plan_ms"])))
+
+
+def fly(controller: Controller, params: IonocraftParams, robots: RobotBatch,
+        x0: NDArray[np.float64], noise_rngs: Sequence[np.random.Generator] | None,
+        max_steps: int, noise_std: float | None = None) -> Flights:
+    """Fly R robots together until each crashes or reaches ``max_steps``.
+
+    Each robot has its own :class:`~ionocraft.sim.BatchSimulator` (and noise generator), so its
+    flight does not depend on the others'; the controller acts on all flying robots at once.
+    """
+    r_total = len(robots)
+    sigma = params.noise_std if noise_std is None else noise_std
+    sims = [BatchSimulator(params, robots.subset(np.array([r])), noise_std=sigma,
+                           rng=None if noise_rngs is None else noise_rngs[r])
+            for r in range(r_total)]
+    states = np.full((r_total, max_steps + 1, N_STATES), np.nan)
+    actions = np.full((r_total, max_steps, N_ACTIONS), np.nan)
+    choices = np.full((r_total, max_steps), -1, dtype=np.int64)
+    steps = np.zeros(r_total, dtype=np.int64)
+    crash = np.zeros(r_total, dtype=bool)
+    alive = np.ones(r_total, dtype=bool)
+    for r in range(r_total):
+        states[r, 0] = sims[r].reset(x0[r])[0]
+    controller.reset()
+    plan_time, plan_count = 0.0, 0
+    for t in range(max_steps):
+        idx = np.flatnonzero(alive)
+        if idx.size == 0:
+            break
+        t0 = time.perf_counter()
+        u = controller.act(states[idx, t], idx)
+        plan_time += time.perf_counter() - t0
+        plan_count += idx.size
+        ch = controller.choices()
+        for j, r in enumerate(idx):
+            states[r, t + 1] = sims[r].step(u[j])[0]
+        actions[idx, t] = u
+        if ch is not None and len(ch) == idx.size:
+            choices[idx, t] = ch
+        steps[idx] += 1
+        down = np.asarray(crashed(states[idx, t + 1], params.max_attitude_rad))
+        crash[idx[down]] = True
+        alive[idx[down]] = False
+    plan_ms = 1e3 * plan_time / plan_count if plan_count else float("nan")
+    return Flights(states, actions, choices, steps, crash, plan_ms)
+
+
+def flight_metrics(flights: Flights, params: IonocraftParams, max_steps: int) -> (
+    dict[str, NDArray[np.float64]]
+):
+    """Per robot: yaw rate (DESIGN.md), published metric, flight time, attitude extremes."""
+    dt = params.control_dt_s
+    r = flights.states.shape[0]
+    n = flights.steps
+    psi = flights.states[:, :, PSI]
+    psi_end = psi[np.arange(r), n]
+    t_flight = n * dt
+    with np.errstate(invalid="ignore", divide="ignore"):
+        yaw_rate = np.degrees(np.abs(psi_end - psi[:, 0])) / t_flight
+    published = np.degrees(np.nanmax(np.abs(psi), axis=1)) / (max_steps * dt)
+    return {
+        "steps": n.astype(float),
+        "flight_time_s": t_flight,
+        "crashed": flights.crashed.astype(float),
+        "psi_end_deg": np.degrees(psi_end),
+        "yaw_rate_deg_s": yaw_rate,
+        "published_metric_deg_s": published,
+        "max_abs_theta_deg": np.degrees(np.nanmax(np.abs(flights.states[:, :, THETA]), 1)),
+        "max_abs_phi_deg": np.degrees(np.nanmax(np.abs(flights.states[:, :, PHI]), 1)),
+        "theta0_deg": np.degrees(flights.states[:, 0, THETA]),
+        "phi0_deg": np.degrees(flights.states[:, 0, PHI]),
+    }
+
+
+# --------------------------------------------------------------------------- one trial
+@dataclass
+class TrialResult:
+    """Outputs of one trial (all robots): records, flights, the flown model (or None)."""
+
+    trial: int
+    records: list[dict[str, Any]]
+    flights: Flights
+    dynamics: LearnedDynamics | None
+    train_s: float
+
+
+def train_models(config: MBRLConfig, trial: int, data: Sequence[Transitions],
+                 robots: Sequence[int] | None = None) -> tuple[LearnedDynamics, float]:
+    """Each robot's model for ``trial``, trained from scratch on its data (trials < trial)."""
+    ids = list(range(config.n_robots) if robots is None else robots)
+    gens = [torch_generator(config.seed, r, trial, _MODEL) for r in ids]
+    t0 = time.perf_counter()
+    dyn, _ = train_dynamics(data, config.model, config.train, gens, device=config.device)
+    return dyn, time.perf_counter() - t0
+
+
+def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
+              robots: Sequence[int] | None = None) -> TrialResult:
+    """One trial for the robots ``robots`` (default all): train (trial >= 1), fly, record.
+
+    Args:
+        config: the run.
+        trial: 0 = random actions; >= 1 = MPC with a model trained on ``data``.
+        data: per robot, all its transitions from trials 0..trial-1 (ignored for trial 0 and
+            for the oracle).
+        robots: robot ids (for units of work over a subset of the run's robots).
+    """
+    params = config.params
+    ids = list(range(config.n_robots) if robots is None else robots)
+    batch = build_robots(config, ids)
+    x0 = initial_state_batch(config, trial, ids)
+    noise = [np_rng(config.seed, r, trial, _NOISE) for r in ids]
+    dyn: LearnedDynamics | None = None
+    train_s = 0.0
+    lo, hi = config.force_range_N
+    if trial == 0:
+        ctrl: Controller = RandomController(lo, hi, [np_rng(config.seed, r, 0, _ACT)
+                                                     for r in ids])
+        steps = config.random_steps or config.max_steps
+    else:
+        if config.oracle:
+            model: Any = TrueDynamics(params, batch)
+        else:
+            dyn, train_s = train_models(config, trial, data, ids)
+            model = dyn
+        gens = [torch_generator(config.seed, r, trial, _ACT) for r in ids]
+        ctrl = PlannerController(make_planner(config, model, gens))
+        steps = config.max_steps
+    flights = fly(ctrl, params, batch, x0, noise, steps)
+    metrics = flight_metrics(flights, params, config.max_steps)
+    dt = params.control_dt_s
+    new = [flights.transitions(j) for j in range(len(ids))]
+    train_nll = test_nll = np.full(len(ids), np.nan)
+    if dyn is not None:
+        train_nll = evaluate_nll(dyn, data)
+        test_nll = evaluate_nll(dyn, new)
+    records = []
+    for j, r in enumerate(ids):
+        model_s = 0.0 if trial == 0 or config.oracle else len(data[j]) * dt
+        prior_s = len(data[j]) * dt if len(data) > j else 0.0
+        rec: dict[str, Any] = {
+            "condition": config.condition, "seed": config.seed, "trial": trial, "robot": r,
+            "controller": "random_actions" if trial == 0 else (
+                ("oracle_" if config.oracle else "mbrl_") + config.planner.name),
+            "reward": config.reward,
+        }
+        rec.update({k: float(v[j]) for k, v in metrics.items()})
+        rec["crashed"] = bool(flights.crashed[j])
+        rec["steps"] = int(flights.steps[j])
+        rec["model_data_s"] = model_s
+        rec["data_s"] = prior_s + len(new[j]) * dt
+        rec["train_nll"] = float(train_nll[j])
+        rec["test_nll"] = float(test_nll[j])
+        rec["plan_ms"] = flights.plan_ms
+        rec["train_s"] = train_s
+        rec["inertia_xx_scale"] = float(batch.inertia[j, 0, 0] / params.inertia[0, 0])
+        rec["inertia_yy_scale"] = float(batch.inertia[j, 1, 1] / params.inertia[1, 1])
+        records.append(rec)
+    return TrialResult(trial, records, flights, dyn, train_s)
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass
+class MBRLRun:
+    """All trials of a run: records (one dict per robot and trial) and flights per trial."""
+
+    config: MBRLConfig
+    records: list[dict[str, Any]] = field(default_factory=list)
+    flights: list[Flights] = field(default_factory=list)
+    data: list[Transitions] = field(default_factory=list)
+    dynamics: LearnedDynamics | None = None
+
+
+def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], None] | None
+             = None, start: MBRLRun | None = None) -> MBRLRun:
+    """Trial 0 (random) then ``n_trials`` MPC trials, retraining after every trial.
+
+    Args:
+        config: the run.
+        on_trial: called after each trial (write files, show progress).
+        start: a partial run to continue (its flights give the data; trials already in it are
+            not re-run).
+    """
+    run = start if start is not None else MBRLRun(config)
+    if not run.data:
+        run.data = [Transitions.empty() for _ in range(config.n_robots)]
+    done = len(run.flights)
+    for trial in range(done, config.n_trials + 1):
+        res = run_trial(config, trial, run.data)
+        run.records.extend(res.records)
+        run.flights.append(res.flights)
+        run.data = [Transitions.concat([run.data[j], res.flights.transitions(j)])
+                    for j in range(config.n_robots)]
+        run.dynamics = res.dynamics
+        if on_trial is not None:
+            on_trial(res, run)
+    return run
+
+
+# --------------------------------------------------------------------------- references
+def reference_controller(kind: str, config: MBRLConfig, trial: int,
+                         batch: RobotBatch) -> Controller:
+    """``hover`` (m g / 4 each thruster), ``random``, ``lie_bracket`` (eps 0.08 s, published
+    primitives), ``oracle`` (the configured planner over the true simulator)."""
+    params = config.params
+    ids = range(len(batch))
+    lo, hi = config.force_range_N
+    if kind == "hover":
+        return ConstantController([params.hover_force_N] * 4, "hover")
+    if kind == "random":
+        return RandomController(lo, hi, [np_rng(config.seed, r, trial, _ACT) for r in ids])
+    if kind == "lie_bracket":
+        from ionocraft.control.lie_bracket import LieBracketController
+
+        lb = LieBracketController(eps_s=0.08, primitive_set="published",
+                                  control_dt_s=params.control_dt_s)
+        return OpenLoopController(lb, len(batch), "lie_bracket")
+    if kind == "oracle":
+        gens = [torch_generator(config.seed, r, trial, _ACT) for r in ids]
+        return PlannerController(make_planner(config.with_(oracle=True),
+                                              TrueDynamics(params, batch), gens))
+    raise ValueError(f"unknown reference {kind!r}; choose hover, random, lie_bracket, oracle")
+
+
+REFERENCES = ("hover", "random", "lie_bracket", "oracle")
+
+
+def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *,
+                  noise: bool = True) -> tuple[list[dict[str, Any]], list[Flights]]:
+    """Fly a reference controller on the run's robots, with the start states and noise streams
+    of the given MPC trials (common random numbers). ``noise=False``: noise-free flights."""
+    params = config.params
+    batch = build_robots(config)
+    records: list[dict[str, Any]] = []
+    all_flights = []
+    for trial in trials:
+        x0 = initial_state_batch(config, trial)
+        rngs = [np_rng(config.seed, r, trial, _NOISE) for r in range(config.n_robots)]
+        ctrl = reference_controller(kind, config, trial, batch)
+        fl = fly(ctrl, params, batch, x0, rngs if noise else None, config.max_steps,
+                 noise_std=None if noise else 0.0)
+        m = flight_metrics(fl, params, config.max_steps)
+        for j in range(config.n_robots):
+            rec: dict[str, Any] = {"condition": config.condition, "seed": config.seed,
+                                   "trial": trial, "robot": j,
+                                   "controller": kind if noise else kind + "_noise_free",
+                                   "reward": config.reward}
+            rec.update({k: float(v[j]) for k, v in m.items()})
+            rec["crashed"] = bool(fl.crashed[j])
+            rec["steps"] = int(fl.steps[j])
+            rec["plan_ms"] = fl.plan_ms
+            records.append(rec)
+        all_flights.append(fl)
+    return records, all_flights
+
+
+def summarize(records: Sequence[dict[str, Any]], key: str = "yaw_rate_deg_s") -> (
+    list[dict[str, Any]]
+):
+    """Per (controller, trial): median, 35/65/5/95th percentiles, max, crash rate."""
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for rec in records:
+        groups.setdefault((str(rec["controller"]), int(rec["trial"])), []).append(rec)
+    out = []
+    for (ctrl, trial), recs in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        v = np.array([float(r[key]) for r in recs])
+        pub = np.array([float(r["published_metric_deg_s"]) for r in recs])
+        out.append({
+            "controller": ctrl, "trial": trial, "n": len(recs),
+            "median": float(np.nanmedian(v)), "p5": float(np.nanpercentile(v, 5)),
+            "p35": float(np.nanpercentile(v, 35)), "p65": float(np.nanpercentile(v, 65)),
+            "p95": float(np.nanpercentile(v, 95)), "max": float(np.nanmax(v)),
+            "published_median": float(np.nanmedian(pub)),
+            "published_max": float(np.nanmax(pub)),
+            "crash_rate": float(np.mean([bool(r["crashed"]) for r in recs])),
+            "mean_flight_time_s": float(np.mean([float(r["flight_time_s"]) for r in recs])),
+            "model_data_s_median": float(np.median([float(r.get("model_data_s", 0.0) or 0.0)
+                                                    for r in recs])),
+        })
+    return out

@@ -1,0 +1,218 @@
+"""Figures of MBRL runs, drawn only from the files a run wrote (never by re-running it).
+
+* :func:`plot_learning_curves` -- median yaw rate per trial, 35-65th and 5-95th percentile
+  bands, one curve per run (condition), reference lines (paper's ideal Lie bracket 13.2 deg/s,
+  our Lie bracket under the run's noise, hover null baseline, oracle MPC);
+* :func:`plot_crash_rates` -- crash fraction per trial;
+* :func:`plot_euler_response` -- yaw, pitch, roll of one MBRL flight;
+* :func:`plot_primitives` -- the constrained planner's primitives over the first steps beside
+  the Lie-bracket sequence.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ionocraft.report.plots import COLORS, plot_euler_angles  # noqa: E402
+
+PAPER_LIE_BRACKET_DEG_S = 13.2
+"""Paper: peak derived Lie-bracket yaw rate (eps = 0.08 s), the learning-curve's dashed line."""
+PAPER_MBRL_MAX_DEG_S = 31.0
+RUN_COLORS = [(220 / 255, 170 / 255, 0.0), (0.0, 0.0, 200 / 255), (0.2, 0.6, 0.2),
+              (0.7, 0.1, 0.1), (0.4, 0.4, 0.4), (0.5, 0.2, 0.7)]
+METRIC_LABELS = {"yaw_rate_deg_s": "yaw rate |psi_end - psi_0| / flight time (deg/s)",
+                 "published_metric_deg_s": "published metric max|psi| / 10 s (deg/s)"}
+
+
+def _read(path: Path) -> list[dict[str, Any]]:
+    from ionocraft.experiments.mbrl import read_csv
+
+    return read_csv(path) if path.is_file() and path.stat().st_size else []
+
+
+def _label(run_dir: Path) -> str:
+    import json
+
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())["mbrl"]
+    except (OSError, KeyError, ValueError):
+        return run_dir.name
+    extra = "" if cfg["model"]["ensemble"] == 1 else f", E={cfg['model']['ensemble']}"
+    return f"{cfg['condition']} ({cfg['planner']['name']}, {cfg['reward']}{extra})"
+
+
+def _per_trial(rows: list[dict[str, Any]], metric: str) -> tuple[np.ndarray, list[np.ndarray]]:
+    trials = sorted({int(r["trial"]) for r in rows})
+    vals = [np.array([float(r[metric]) for r in rows if int(r["trial"]) == t]) for t in trials]
+    return np.array(trials), vals
+
+
+def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path,
+                         metric: str = "yaw_rate_deg_s", title: str = "") -> Path:
+    """Median ``metric`` per trial with 35-65 / 5-95 percentile bands; reference lines."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ref_done: set[str] = set()
+    for i, d in enumerate(Path(p) for p in run_dirs):
+        rows = _read(d / "trials.csv")
+        if not rows:
+            continue
+        color = RUN_COLORS[i % len(RUN_COLORS)]
+        t, vals = _per_trial(rows, metric)
+        med = np.array([np.nanmedian(v) for v in vals])
+        for lo, hi, alpha in ((35, 65, 0.35), (5, 95, 0.15)):
+            ax.fill_between(t, [np.nanpercentile(v, lo) for v in vals],
+                            [np.nanpercentile(v, hi) for v in vals], color=color, alpha=alpha,
+                            lw=0)
+        ax.plot(t, med, "o-", color=color, label=f"MBRL {_label(d)} median", ms=4)
+        refs = _read(d / "references.csv")
+        styles = {"hover": ("hover null baseline", ":", "0.4"),
+                  "lie_bracket": ("Lie bracket eps 0.08 s, same noise", "-.", "k"),
+                  "oracle": ("oracle MPC (true model)", "--", (0.7, 0.1, 0.1))}
+        for ctrl, (lab, ls, c) in styles.items():
+            v = [float(r[metric]) for r in refs if r["controller"] == ctrl]
+            if v:
+                cond = _label(d).split(" ")[0]
+                ax.axhline(float(np.median(v)), ls=ls, color=c if len(run_dirs) == 1 else color,
+                           lw=1, label=f"{lab} ({cond}): {np.median(v):.1f}")
+        if metric == "yaw_rate_deg_s" and "paper_lb" not in ref_done:
+            v = [float(r[metric]) for r in refs if r["controller"] == "lie_bracket_noise_free"]
+            if v:
+                ax.axhline(v[0], ls=(0, (1, 1)), color="k", lw=0.8,
+                           label=f"Lie bracket eps 0.08 s, no noise (ours): {v[0]:.1f}")
+                ref_done.add("paper_lb")
+    ax.axhline(PAPER_LIE_BRACKET_DEG_S, ls="--", color="k", lw=1.2,
+               label=f"paper: ideal Lie bracket {PAPER_LIE_BRACKET_DEG_S} deg/s")
+    ax.set_xlabel("trial (1000 steps = 10 s each; trial 0 random actions)")
+    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6.5, loc="upper left", frameon=False)
+    ax.set_title(title or "MBRL yaw control: median of R robots, 35-65 / 5-95th percentiles")
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path
+
+
+def plot_crash_rates(run_dirs: Sequence[str | Path], path: str | Path) -> Path:
+    """Fraction of robots that crashed, per trial and run."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6, 3), constrained_layout=True)
+    for i, d in enumerate(Path(p) for p in run_dirs):
+        rows = _read(d / "trials.csv")
+        if not rows:
+            continue
+        t, vals = _per_trial(rows, "crashed")
+        ax.plot(t, [100 * np.mean(v) for v in vals], "o-", ms=4,
+                color=RUN_COLORS[i % len(RUN_COLORS)], label=_label(d))
+    ax.set_xlabel("trial")
+    ax.set_ylabel("crashed (%)")
+    ax.set_ylim(-3, 103)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, frameon=False)
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path
+
+
+def pick_flight(run_dir: str | Path, trial: int | None = None) -> tuple[int, int]:
+    """(trial, robot) of a representative flight: the last trial, the non-crashed robot with
+    the median yaw rate (any robot if all crashed)."""
+    rows = _read(Path(run_dir) / "trials.csv")
+    if not rows:
+        raise FileNotFoundError(f"no trials.csv in {run_dir}")
+    t = max(int(r["trial"]) for r in rows) if trial is None else int(trial)
+    cand = [r for r in rows if int(r["trial"]) == t and not r["crashed"]] or [
+        r for r in rows if int(r["trial"]) == t]
+    cand.sort(key=lambda r: float(r["yaw_rate_deg_s"]))
+    return t, int(cand[len(cand) // 2]["robot"])
+
+
+def plot_euler_response(run_dir: str | Path, path: str | Path, trial: int | None = None,
+                        robot: int | None = None, seconds: float | None = 2.0) -> Path:
+    """Yaw, pitch, roll of one MBRL flight (first ``seconds``; None = whole flight)."""
+    from ionocraft.experiments.mbrl import load_flights
+
+    t_pick, r_pick = pick_flight(run_dir, trial)
+    robot = r_pick if robot is None else robot
+    fl = load_flights(Path(run_dir) / "flights" / f"trial_{t_pick}.npz")
+    n = int(fl.steps[robot])
+    if seconds is not None:
+        n = min(n, int(round(seconds / 0.01)))
+    x = fl.states[robot, : n + 1]
+    tt = np.arange(n + 1) * 0.01
+    return plot_euler_angles(tt, x[:, 3], x[:, 4], x[:, 5], path,
+                             title=f"MBRL flight, trial {t_pick}, robot {robot} "
+                                   f"({_label(Path(run_dir))})")
+
+
+def plot_primitives(run_dir: str | Path, path: str | Path, trial: int | None = None,
+                    robot: int | None = None, n_steps: int = 25,
+                    names: Sequence[str] = ("+pitch", "+roll", "-pitch", "-roll", "equil"),
+                    lie_eps_s: float = 0.05) -> Path:
+    """Chosen primitive per step (first ``n_steps``) beside the Lie-bracket sequence that
+    holds each primitive ``lie_eps_s`` (paper: 0.05 s = 5 steps)."""
+    from ionocraft.control.lie_bracket import LieBracketController
+    from ionocraft.experiments.mbrl import load_flights, primitive_similarity
+
+    t_pick, r_pick = pick_flight(run_dir, trial)
+    robot = r_pick if robot is None else robot
+    fl = load_flights(Path(run_dir) / "flights" / f"trial_{t_pick}.npz")
+    ch = fl.choices[robot, :n_steps]
+    chosen = [names[i] if i >= 0 else "none" for i in ch]
+    lie = LieBracketController(eps_s=lie_eps_s).sequence(n_steps)
+    sim = primitive_similarity(chosen, lie)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 2.8), constrained_layout=True)
+    k = np.arange(len(chosen))
+    ax.plot(k, [names.index(c) if c in names else np.nan for c in chosen], "+",
+            color=COLORS["roll"], ms=9, mew=2, label="MBRL actions (constrained)")
+    ax.plot(k, [names.index(c) for c in lie], "o", mfc="none", color=COLORS["pitch"], ms=8,
+            label=f"Lie bracket (eps = {lie_eps_s} s)")
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels([f"u{n}" if n != "equil" else "u_equil" for n in names])
+    ax.set_xlabel("control step")
+    ax.set_title(f"trial {t_pick}, robot {robot}: match {sim['match']:.0%} (best of 8 cycle "
+                 f"symmetries x shifts), neighbour transitions {sim['transition']:.0%}",
+                 fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, frameon=False, loc="upper right")
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path
+
+
+def plot_run(run_dirs: Sequence[str | Path], fig_dir: str | Path) -> list[Path]:
+    """Every figure that the given runs' files support, into ``fig_dir``."""
+    import json
+
+    fig_dir = Path(fig_dir)
+    dirs = [Path(d) for d in run_dirs]
+    figs = [plot_learning_curves(dirs, fig_dir / "learning_curve.png"),
+            plot_learning_curves(dirs, fig_dir / "learning_curve_published_metric.png",
+                                 metric="published_metric_deg_s"),
+            plot_crash_rates(dirs, fig_dir / "crash_rate.png")]
+    for d in dirs:
+        if not (d / "trials.csv").is_file():
+            continue
+        try:
+            figs.append(plot_euler_response(d, fig_dir / f"euler_{d.name}.png"))
+        except (FileNotFoundError, IndexError):
+            pass
+        try:
+            planner = json.loads((d / "config.json").read_text())["mbrl"]["planner"]["name"]
+        except (OSError, KeyError, ValueError):
+            planner = ""
+        if planner == "constrained":
+            figs.append(plot_primitives(d, fig_dir / f"primitives_{d.name}.png"))
+    return figs
