@@ -1,0 +1,218 @@
+"""MBRL trial loop, experiment files, figures from files, CLI; tiny budgets (paper scale: slow)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from ionocraft.experiments.mbrl import (
+    load_config,
+    load_flights,
+    primitive_similarity,
+    read_csv,
+    run_experiment,
+    similarity_null,
+)
+from ionocraft.mbrl import (
+    MBRLConfig,
+    PlannerConfig,
+    Transitions,
+    build_robots,
+    initial_state_batch,
+    run_mbrl,
+    run_reference,
+    run_trial,
+    summarize,
+)
+from ionocraft.models import ModelConfig, TrainConfig
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def tiny(**kw):
+    base = {"n_robots": 2, "n_trials": 2, "max_steps": 25, "random_steps": 25,
+            "planner": PlannerConfig("random", horizon=3, n_candidates=16),
+            "model": ModelConfig(hidden=16, layers=2), "train": TrainConfig(epochs=2),
+            "seed": 3}
+    base.update(kw)
+    return MBRLConfig(**base)
+
+
+def strip(records):
+    """Records without timings, as text (so NaN == NaN)."""
+    return json.dumps([{k: v for k, v in r.items() if k not in ("plan_ms", "train_s")}
+                       for r in records], sort_keys=True)
+
+
+def test_run_is_deterministic_and_complete():
+    cfg = tiny()
+    a = run_mbrl(cfg)
+    b = run_mbrl(cfg)
+    assert strip(a.records) == strip(b.records)
+    assert len(a.records) == cfg.n_robots * (cfg.n_trials + 1)
+    for fa, fb in zip(a.flights, b.flights, strict=True):
+        np.testing.assert_array_equal(fa.states, fb.states)
+    rec = {(r["trial"], r["robot"]): r for r in a.records}
+    assert rec[(0, 0)]["controller"] == "random_actions"
+    assert rec[(1, 0)]["controller"] == "mbrl_random"
+    assert rec[(1, 0)]["model_data_s"] == pytest.approx(a.flights[0].steps[0] * 0.01)
+    assert np.isfinite(rec[(2, 1)]["train_nll"]) and np.isfinite(rec[(2, 1)]["test_nll"])
+    assert np.isnan(rec[(0, 1)]["train_nll"])
+    for r in a.records:  # DESIGN.md definitions
+        assert r["flight_time_s"] == pytest.approx(r["steps"] * 0.01)
+        assert r["yaw_rate_deg_s"] == pytest.approx(abs(r["psi_end_deg"]) / r["flight_time_s"])
+        assert r["published_metric_deg_s"] >= 0
+        assert r["crashed"] == (r["steps"] < 25 and max(r["max_abs_theta_deg"],
+                                                        r["max_abs_phi_deg"]) > 45)
+    c = run_mbrl(tiny(seed=4))
+    assert strip(c.records) != strip(a.records)
+
+
+def test_robot_results_do_not_depend_on_the_batch():
+    """A unit of work over one robot gives that robot's numbers from the full batch."""
+    cfg = tiny(condition="variation")
+    full0 = run_trial(cfg, 0, [])
+    data = [full0.flights.transitions(j) for j in range(2)]
+    full1 = run_trial(cfg, 1, data)
+    one0 = run_trial(cfg, 0, [], robots=[1])
+    one1 = run_trial(cfg, 1, [data[1]], robots=[1])
+    np.testing.assert_array_equal(one0.flights.states[0], full0.flights.states[1])
+    np.testing.assert_allclose(one1.flights.states[0], full1.flights.states[1], rtol=1e-9,
+                               atol=1e-12)
+    assert one1.records[0]["robot"] == 1
+
+
+def test_conditions_set_robots_and_start_states():
+    nom = tiny()
+    var = tiny(condition="variation")
+    att = tiny(condition="attitude")
+    np.testing.assert_array_equal(build_robots(nom).inertia, build_robots(att).inertia)
+    scale = build_robots(var).inertia[:, 0, 0] / nom.params.inertia[0, 0]
+    assert np.all(np.abs(scale - 1) <= 0.15) and not np.allclose(scale, 1)
+    assert not initial_state_batch(nom, 1).any()
+    x = initial_state_batch(var, 1)
+    assert np.all(np.abs(x[:, 4:6]) <= nom.params.initial_attitude_rad) and x[:, 4:6].any()
+    np.testing.assert_array_equal(x, initial_state_batch(att, 1))  # common random numbers
+    assert not np.array_equal(x, initial_state_batch(var, 2))
+
+
+def test_oracle_and_planner_variants_run():
+    for planner in (PlannerConfig("cem", 3, 8, {"iterations": 2, "n_elites": 2}),
+                    PlannerConfig("mppi", 3, 8),
+                    PlannerConfig("constrained", 2, 0)):
+        run = run_mbrl(tiny(n_trials=1, planner=planner))
+        assert len(run.records) == 4
+    run = run_mbrl(tiny(n_trials=1, planner=PlannerConfig("constrained", 2, 8)))
+    ch = run.flights[1].choices
+    assert ((ch >= 0) | (ch == -1)).all() and (ch[:, 0] >= 0).all()
+    oracle = run_mbrl(tiny(n_trials=1, oracle=True))
+    assert oracle.records[-1]["controller"] == "oracle_random"
+    ens = run_mbrl(tiny(n_trials=1, model=ModelConfig(hidden=8, layers=1, ensemble=2,
+                                                      propagation="fixed")))
+    assert len(ens.records) == 4
+
+
+def test_references_run():
+    cfg = tiny(max_steps=30)
+    for kind in ("hover", "random", "lie_bracket", "oracle"):
+        recs, flights = run_reference(kind, cfg, [1])
+        assert len(recs) == 2 and recs[0]["controller"] == kind
+    recs, _ = run_reference("lie_bracket", cfg.with_(max_steps=200), [1], noise=False)
+    # published primitives, eps = 0.08 s, no noise, at rest: paper Table II (13.2 deg/s, 0.94 s)
+    assert recs[0]["yaw_rate_deg_s"] == pytest.approx(13.2, rel=0.05)
+    assert recs[0]["flight_time_s"] == pytest.approx(0.94, abs=0.03)
+    with pytest.raises(ValueError):
+        run_reference("pid", cfg)
+
+
+def test_summary_statistics():
+    recs = [{"controller": "c", "trial": 1, "yaw_rate_deg_s": float(v),
+             "published_metric_deg_s": 1.0, "crashed": v > 8, "flight_time_s": 10.0}
+            for v in range(10)]
+    (s,) = summarize(recs)
+    assert s["median"] == 4.5 and s["max"] == 9 and s["crash_rate"] == 0.1 and s["n"] == 10
+
+
+def test_experiment_writes_tables_and_figures_replot_from_files(tmp_path):
+    from ionocraft.report.mbrl_plots import plot_run
+
+    cfg = tiny(planner=PlannerConfig("constrained", 2, 8), condition="attitude")
+    out = run_experiment(cfg, tmp_path / "run", references=["hover", "lie_bracket"],
+                         reference_trials=1)
+    for name in ("config.json", "trials.csv", "references.csv", "summary.csv",
+                 "flights/trial_2.npz", "models/last.safetensors", "models/last.json"):
+        assert (out / name).is_file(), name
+    assert load_config(out) == cfg
+    rows = read_csv(out / "trials.csv")
+    assert len(rows) == 6 and isinstance(rows[0]["crashed"], bool)
+    refs = {r["controller"] for r in read_csv(out / "references.csv")}
+    assert refs == {"hover", "lie_bracket", "lie_bracket_noise_free"}
+    fl = load_flights(out / "flights" / "trial_1.npz")
+    assert fl.states.shape == (2, 26, 12)
+    figs = plot_run([out], tmp_path / "figs")  # from the files only
+    names = {f.name for f in figs}
+    assert {"learning_curve.png", "crash_rate.png", "primitives_run.png"} <= names
+    assert all(f.stat().st_size > 1000 for f in figs)
+
+
+def test_config_json_roundtrip_and_bad_configuration():
+    cfg = tiny(planner=PlannerConfig("cem", 4, 20, {"iterations": 3}, force_range_N=(0, 5e-4)),
+               model=ModelConfig(ensemble=3, inputs="attitude", propagation="random"))
+    assert MBRLConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    for bad in (lambda: tiny(condition="windy"), lambda: tiny(n_robots=0),
+                lambda: tiny(reward="speed"), lambda: tiny(preset="nope"),
+                lambda: tiny(device="tpu"), lambda: PlannerConfig("pid"),
+                lambda: PlannerConfig("random", horizon=0),
+                lambda: MBRLConfig.from_dict({"robots": 3})):
+        with pytest.raises(ValueError):
+            bad()
+
+
+def test_primitive_similarity():
+    from ionocraft.control.lie_bracket import LieBracketController
+
+    lie = LieBracketController(eps_s=0.05).sequence(25)
+    assert primitive_similarity(lie, lie)["match"] == 1.0
+    # the opposite yaw direction, started elsewhere in the cycle, counts as the same pattern
+    flip = {"+pitch": "-roll", "+roll": "-pitch", "-pitch": "+roll", "-roll": "+pitch"}
+    assert primitive_similarity([flip[p] for p in lie], lie)["match"] == 1.0
+    assert primitive_similarity(["equil"] * 25, lie)["match"] == 0.0
+    null = similarity_null(lie, ["+pitch", "+roll", "-pitch", "-roll", "equil"], n_draws=200)
+    assert 0.2 < null["mean"] < 0.6
+
+
+def test_cli_runs_tiny(tmp_path):
+    from ionocraft.cli import main
+
+    out = tmp_path / "cli"
+    rc = main(["mbrl", "--robots", "2", "--trials", "1", "--steps", "20", "--candidates", "8",
+               "--horizon", "2", "--hidden", "8", "--layers", "1", "--epochs", "1",
+               "--references", "hover", "--out", str(out)])
+    assert rc == 0 and (out / "trials.csv").is_file()
+    assert (out / "figures" / "learning_curve.png").is_file()
+    assert main(["mbrl", "--replot", str(out)]) == 0
+    assert main(["mbrl", "--planner", "random", "--iterations", "3", "--out", str(out)]) == 2
+
+
+def test_transitions_reexported():
+    assert len(Transitions.empty()) == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", ["nominal", "variation"])
+def test_paper_scale_sliding_run(tmp_path, condition):
+    """R = 25, 10 trials, random shooting N = 500, H = 5, sliding reward (tens of minutes)."""
+    cfg = MBRLConfig(condition=condition)
+    out = run_experiment(cfg, tmp_path / condition, references=["hover", "lie_bracket"])
+    rows = read_csv(out / "trials.csv")
+    late = [r for r in rows if r["model_data_s"] >= 20]
+    assert late, "no trial reached 20 s of training data"
+    crash = np.mean([r["crashed"] for r in late])
+    assert crash <= 0.1, f"sliding reward crashed in {crash:.0%} of trials with >= 20 s data"
