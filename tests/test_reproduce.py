@@ -29,12 +29,27 @@ eps_s = [0.12]
 robots = 4
 variation = [false, true]
 """
+TINY_MBRL = """
+[mbrl]
+references = ["hover"]
+reference_trials = 1
+[mbrl.base]
+n_robots = 2
+n_trials = 2
+max_steps = 60
+[mbrl.base.planner]
+n_candidates = 64
+[mbrl.base.train]
+epochs = 3
+"""
 LIE_ONLY = ["--only", "lie_table", "--only", "crash_claim", "--only", "stabilised",
             "--only", "controllability"]
 
 
 def _unit_results(out: Path) -> dict:
-    return {p.name: json.loads(p.read_text())["result"] for p in (out / "units").glob("*.json")}
+    """Unit results as canonical JSON text (NaN-safe equality)."""
+    return {p.name: json.dumps(json.loads(p.read_text())["result"], sort_keys=True)
+            for p in (out / "units").glob("*.json")}
 
 
 def test_packaged_config_and_quick_profile():
@@ -91,16 +106,46 @@ def test_sigkill_then_rerun_resumes_and_matches_uninterrupted(tmp_path):
     assert (cut / "report.html").stat().st_size > 10_000, log.stdout
 
 
+def test_mbrl_unit_resumes_mid_run_after_sigkill(tmp_path):
+    """Killed after trial 1 of an MBRL unit, the rerun continues at trial 2 and ends with
+    exactly the numbers of an uninterrupted run."""
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY_MBRL)
+    only = ["--only", "mbrl/learning_curve/nominal"]
+    base = [sys.executable, "-m", "ionocraft", "reproduce", "--quick", "--config", str(cfg),
+            "--no-progress", *only]
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    subprocess.run([*base, "--out", str(ref)], check=True, capture_output=True, timeout=600)
+    proc = subprocess.Popen([*base, "--out", str(cut)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    log = cut / "run.log"
+
+    def trial_1_done() -> bool:  # logged once trial 1's files are all written
+        return log.exists() and "trial 1/2" in log.read_text()
+
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None and not trial_1_done():
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert trial_1_done() and not list((cut / "units").glob("*.json"))
+    subprocess.run([*base, "--out", str(cut)], check=True, capture_output=True, timeout=600)
+    assert _unit_results(cut) == _unit_results(ref)
+    second = log.read_text().rsplit("reproduce: 1 units", 1)[1]
+    assert "trial 2/2" in second and "trial 1/2" not in second  # trials 0, 1 not re-run
+
+
 def test_ray_executor_gives_identical_results(tmp_path):
     pytest.importorskip("ray")
     cfg = tmp_path / "small.toml"
-    cfg.write_text(SMALL)
+    cfg.write_text(SMALL + TINY_MBRL)
     local, remote = tmp_path / "local", tmp_path / "ray"
-    only = ["--only", "lie_table", "--only", "crash_claim"]
+    only = ["--only", "lie_table", "--only", "crash_claim", "--only",
+            "mbrl/learning_curve/nominal"]
     base = [sys.executable, "-m", "ionocraft", "reproduce", "--quick", "--config", str(cfg),
             "--no-progress", *only]
     subprocess.run([*base, "--out", str(local)], check=True, capture_output=True, timeout=600)
     subprocess.run([*base, "--out", str(remote), "--executor", "ray"], check=True,
                    capture_output=True, timeout=600)
     assert _unit_results(local) == _unit_results(remote)
-    assert len(_unit_results(local)) == 3
+    assert len(_unit_results(local)) == 4

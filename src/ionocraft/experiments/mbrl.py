@@ -109,7 +109,7 @@ def load_flights(path: str | Path) -> Flights:
 def run_experiment(config: MBRLConfig, out: str | Path, *,
                    references: Sequence[str] = REFERENCES, reference_trials: int | None = None,
                    oracle_trials: int = 1, keep_models: str = "last",
-                   progress: Progress | None = None) -> Path:
+                   progress: Progress | None = None, resume: bool = False) -> Path:
     """Run ``config`` and its references, writing the files listed in the module docstring.
 
     Args:
@@ -121,6 +121,11 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
         oracle_trials: flights per robot of the oracle MPC (it plans with the simulator).
         keep_models: ``"all"`` (every trial's model), ``"last"`` or ``"none"``.
         progress: ``progress(event, info)`` callback (events ``reference``, ``trial``).
+        resume: continue a run that was interrupted in ``out``: references already in
+            ``references.csv`` and trials already in ``trials.csv`` (with their flights) are
+            kept, the rest is run. Every trial depends only on the flights before it and on
+            seeded streams, so the final files equal an uninterrupted run's. A folder holding
+            a different configuration raises ``ValueError``.
     """
     from ionocraft.models import save_dynamics
 
@@ -136,6 +141,14 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
     full_config = {"mbrl": config.to_dict(), "references": list(references),
                    "reference_trials": k_ref, "oracle_trials": int(oracle_trials),
                    "params": config.params.to_dict()}
+    start: MBRLRun | None = None
+    done_refs: list[dict[str, Any]] = []
+    if resume and (out / "config.json").is_file():
+        prior = json.loads((out / "config.json").read_text())
+        if prior != json.loads(json.dumps(full_config)):
+            raise ValueError(f"{out} holds a run with a different configuration; use another "
+                             "folder or delete it")
+        start, done_refs = _resume_state(config, out)
     _atomic_write(out / "config.json", json.dumps(full_config, indent=2, sort_keys=True))
     import torch
 
@@ -143,8 +156,11 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
                             "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
                             "started": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": {}}
     _atomic_write(out / "run_info.json", json.dumps(info, indent=2))
-    ref_records: list[dict[str, Any]] = []
+    ref_records: list[dict[str, Any]] = list(done_refs)
+    finished = {str(r["controller"]) for r in done_refs}
     for kind in references:
+        if kind in finished:
+            continue
         t0 = time.perf_counter()
         trials = range(1, (oracle_trials if kind == "oracle" else k_ref) + 1)
         recs, fls = run_reference(kind, config, list(trials))
@@ -178,10 +194,33 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
 
     if not ref_records:
         write_csv(out / "references.csv", [])
-    run_mbrl(config, on_trial=on_trial)
+    run_mbrl(config, on_trial=on_trial, start=start)
     info["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
     _atomic_write(out / "run_info.json", json.dumps(info, indent=2))
     return out
+
+
+def _resume_state(config: MBRLConfig, out: Path) -> tuple[MBRLRun | None,
+                                                          list[dict[str, Any]]]:
+    """What an interrupted run in ``out`` completed: its trials (as a partial MBRLRun) and
+    its reference records. Trials are taken in order while their flights file exists."""
+    from ionocraft.models import Transitions
+
+    refs = read_csv(out / "references.csv") if (out / "references.csv").is_file() else []
+    rows = read_csv(out / "trials.csv") if (out / "trials.csv").is_file() else []
+    done = sorted({int(r["trial"]) for r in rows})
+    flights: list[Flights] = []
+    for k, t in enumerate(done):
+        path = out / "flights" / f"trial_{t}.npz"
+        if t != k or not path.is_file():
+            break
+        flights.append(load_flights(path))
+    if not flights:
+        return None, refs
+    n = config.n_robots
+    data = [Transitions.concat([f.transitions(j) for f in flights]) for j in range(n)]
+    records = [r for r in rows if int(r["trial"]) < len(flights)]
+    return MBRLRun(config, records=records, flights=flights, data=data), refs
 
 
 def load_config(path: str | Path) -> MBRLConfig:

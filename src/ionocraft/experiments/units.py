@@ -53,6 +53,11 @@ def stabilised_unit(preset: str, eps_s: list[float], robots: int, seed: int, var
     return {"preset": preset, "variation": variation, "noise_std": noise_std, "rows": rows}
 
 
+TIMING_FIELDS = ("plan_ms", "train_s")
+"""Wall-clock fields of the MBRL records: kept in the run folder's CSVs, left out of unit
+results so that those depend only on the configuration (local == Ray == resumed)."""
+
+
 def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: int | None,
               workdir: Path) -> dict[str, Any]:
     """One MBRL run (all trials for R robots, batched) with its reference controllers.
@@ -62,9 +67,29 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
     """
     from ionocraft.experiments.mbrl import read_csv, run_experiment
     from ionocraft.mbrl import MBRLConfig
+    from ionocraft.runtime.runner import unit_progress
 
     cfg = MBRLConfig.from_dict(config)
+    n_refs = max(1, len(references))
+    total = n_refs + cfg.n_trials + 1
+    state = {"refs": 0}
+
+    def progress(event: str, info: dict[str, Any]) -> None:
+        if event == "reference":
+            state["refs"] += 1
+            unit_progress(state["refs"] / total, f"reference {info['kind']}")
+        elif event == "trial":
+            s = next((r for r in info["summary"] if r["trial"] == info["trial"]), None)
+            note = f"trial {info['trial']}/{cfg.n_trials}"
+            if s is not None:
+                note += f": median {s['median']:.1f} deg/s, crashed {100 * s['crash_rate']:.0f} %"
+            unit_progress((n_refs + info["trial"] + 1) / total, note)
+
     run_experiment(cfg, workdir, references=references, reference_trials=reference_trials,
-                   resume=True)
-    return {"trials": read_csv(workdir / "trials.csv"),
-            "references": read_csv(workdir / "references.csv")}
+                   progress=progress, resume=True)
+
+    def clean(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
+
+    return {"trials": clean(read_csv(workdir / "trials.csv")),
+            "references": clean(read_csv(workdir / "references.csv"))}

@@ -13,6 +13,25 @@ from ionocraft.runtime.store import UnitStore, fingerprint
 
 log = logging.getLogger("ionocraft")
 
+_current: dict[str, Any] = {}
+"""The unit running in this process (local executor): its progress bar task and cost."""
+
+
+def unit_progress(fraction: float, note: str = "") -> None:
+    """Report progress inside the running unit (0..1) to the bar and the log.
+
+    Called by long units (MBRL: after each trial). Without a bar (e.g. on a Ray worker) it
+    only logs.
+    """
+    unit = _current.get("unit")
+    key = unit.key if unit is not None else "?"
+    log.info("%s: %.0f %% %s", key, 100 * fraction, note)
+    progress, task = _current.get("progress"), _current.get("task")
+    if progress is None or unit is None:
+        return
+    progress.update(task, completed=_current["base"] + unit.cost * min(max(fraction, 0), 1),
+                    description=f"{_current['description']}: {key} {note}")
+
 
 def setup_logging(out: Path, verbose: bool = False) -> Path:
     """Log to ``<out>/run.log`` (always DEBUG) and stderr (WARNING unless verbose)."""
@@ -61,14 +80,27 @@ def run_units(units: Sequence[Unit], store: UnitStore,
     with progress:
         done = 0
         task = progress.add_task(description, total=total, units=f"0/{len(todo)} units")
-        for unit, result in executor.map(jobs):
+        base = 0.0
+        local = isinstance(executor, LocalExecutor)
+        jobs_iter = iter(jobs)
+
+        def tracked() -> Any:  # tell unit_progress which unit runs (local executor only)
+            for unit, workdir in jobs_iter:
+                if local:
+                    _current.update(unit=unit, progress=progress, task=task, base=base,
+                                    description=description)
+                yield unit, workdir
+
+        for unit, result in executor.map(list(jobs) if not local else tracked()):
             done += 1
+            base += unit.cost
             t = time.strftime("%H:%M:%S")
             store.put(unit.key, fps[unit.key], result)
             results[unit.key] = result
             log.info("completed %s at %s", unit.key, t)
-            progress.update(task, advance=unit.cost, units=f"{done}/{len(todo)} units",
+            progress.update(task, completed=base, units=f"{done}/{len(todo)} units",
                             description=f"{description}: {unit.key}")
+        _current.clear()
     return results
 
 
