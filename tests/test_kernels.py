@@ -59,3 +59,25 @@ def test_shared_parameters_broadcast(rng):
     advance(a, u, shared, 1e-3, 10, "rk4")
     advance(b, u, per_robot, 1e-3, 10, "rk4")
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_torch_backend_equals_numpy(method, rng):
+    """The torch path (what runs on a CUDA device) on CPU tensors equals the NumPy path."""
+    import torch
+
+    from ionocraft.sim import advance_torch
+
+    robots = RobotBatch.sample(PHYSICAL, 7, rng)
+    x0 = random_states(rng, 7)
+    u = rng.uniform(0, 0.5e-3, size=(7, 4))
+    a = x0.copy()
+    advance(a, u, robots.packed, 1e-3, 10, method, "numpy")
+    b = advance_torch(torch.from_numpy(x0), torch.from_numpy(u),
+                      torch.from_numpy(robots.packed), 1e-3, 10, method).numpy()
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+    c = x0.copy()
+    advance(c, u, RobotBatch.nominal(PHYSICAL, 1).packed, 1e-3, 10, method, "torch")
+    d = x0.copy()
+    advance(d, u, RobotBatch.nominal(PHYSICAL, 7).packed, 1e-3, 10, method, "numpy")
+    np.testing.assert_allclose(c, d, rtol=1e-12, atol=1e-12)

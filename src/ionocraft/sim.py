@@ -50,8 +50,43 @@ def advance(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float6
         kernel(x, u, p, dt, n_sub, method == "rk4")
     elif backend == "numpy":
         x[...] = integrators.integrate(rhs_into, x, u, p, dt, n_sub, method)
+    elif backend == "torch":
+        import torch
+
+        xt = advance_torch(torch.from_numpy(x), torch.from_numpy(np.asarray(u, dtype=float)),
+                           torch.from_numpy(np.asarray(p, dtype=float)), dt, n_sub, method)
+        x[...] = xt.numpy()
     else:
-        raise ValueError(f"unknown backend {backend!r}; choose 'numba' or 'numpy'")
+        raise ValueError(f"unknown backend {backend!r}; choose from {BACKENDS}")
+
+
+BACKENDS = ("numba", "numpy", "torch")
+
+
+def advance_torch(x: Any, u: Any, p: Any, dt: float, n_sub: int, method: str = "rk4") -> Any:
+    """Torch path (any device, e.g. CUDA): x (B, 12), u (B, 4), p (B or 1, 21) tensors.
+
+    The same equations (:func:`ionocraft.dynamics.torch_rhs`) and the same steppers
+    (:mod:`ionocraft.integrators`) on struct-of-arrays tensors; returns the new (B, 12).
+    """
+    import torch
+
+    from ionocraft.dynamics import torch_rhs
+
+    stepper = {"euler": integrators.euler_step, "rk4": integrators.rk4_step}[method]
+    rhs = _TORCH_RHS.get("rhs") or _TORCH_RHS.setdefault("rhs", torch_rhs())
+    xs = x.T.contiguous().clone()
+    us = u.T.contiguous()
+    ps = p.T.contiguous()
+    if ps.shape[1] == 1 and xs.shape[1] > 1:
+        ps = ps.expand(-1, xs.shape[1])
+    work = torch.empty((5, *xs.shape), dtype=xs.dtype, device=xs.device)
+    for _ in range(n_sub):
+        stepper(rhs, xs, us, ps, dt, work)
+    return xs.T
+
+
+_TORCH_RHS: dict[str, Any] = {}
 
 
 class SimulationError(FloatingPointError):
@@ -83,7 +118,7 @@ class BatchSimulator:
         actuation: ``"force"`` (N, default), ``"current"`` (A) or ``"voltage"`` (V).
         noise_std: state-noise sigma per control step; ``None`` uses ``params.noise_std``.
         rng: generator for the noise (required when sigma > 0).
-        backend: ``"numba"`` or ``"numpy"``.
+        backend: ``"numba"`` (default), ``"numpy"`` or ``"torch"``.
 
     Commands outside ``[low, high]`` of the actuation space are clipped (``step`` reports
     nothing; the Gymnasium env documents it). Non-finite or wrongly shaped commands raise
@@ -104,8 +139,8 @@ class BatchSimulator:
         if self.noise_std.any() and rng is None:
             raise ValueError("state noise needs an explicit rng (numpy.random.Generator)")
         self.rng = rng
-        if backend not in ("numba", "numpy"):
-            raise ValueError(f"unknown backend {backend!r}; choose 'numba' or 'numpy'")
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; choose from {BACKENDS}")
         self.backend = backend
         self.set_robots(self.robots)
         self.state = np.zeros((len(self.robots), N_STATES))
