@@ -1,47 +1,116 @@
-"""``ionocraft bench``: benchmarks that print figures beside same-process references."""
+"""``ionocraft bench [WHAT] [--json]``: benchmarks, each beside a same-process reference.
+
+WHAT: ``sim`` (simulator vs plain NumPy), ``gemm`` (float32 GEMM peak), ``planning`` (MPC
+step, GFLOP/s, fraction of the GEMM peak), ``mppi`` (ours vs pytorch_mppi), ``train``
+(model training samples/s), ``e2e`` (reproduce --quick wall time, full-run estimate), or
+``all`` (default; everything but e2e, which add with ``--e2e``).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
+
+WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="run benchmarks (simulator, ...)", description=__doc__)
-    bsub = p.add_subparsers(dest="bench", metavar="WHAT")
-    bsub.required = True
-    s = bsub.add_parser("sim", help="simulator throughput vs a plain-NumPy reference")
-    s.add_argument("--json", action="store_true", help="print JSON only")
-    s.add_argument("--preset", action="append", help="preset(s) to run (default: both)")
-    s.add_argument("--min-time", type=float, default=0.3, help="seconds per measurement")
-    s.set_defaults(func=run_sim)
+    p = sub.add_parser("bench", help="benchmarks beside same-process references",
+                       description=__doc__)
+    p.add_argument("what", nargs="?", default="all", choices=WHATS)
+    p.add_argument("--json", action="store_true", help="print JSON only")
+    p.add_argument("--preset", action="append", help="simulator preset(s) (default: both)")
+    p.add_argument("--min-time", type=float, default=0.3, help="seconds per measurement")
+    p.add_argument("--repeat", type=int, default=20, help="planning steps timed")
+    p.add_argument("--dtype", default="float32", choices=("float32", "bfloat16"),
+                   help="planning precision of the model's forward pass")
+    p.add_argument("--device", default="cpu", help="torch device for planning (cpu, cuda)")
+    p.add_argument("--e2e", action="store_true", help="with 'all': also run reproduce --quick")
+    p.set_defaults(func=run)
 
 
-def run_sim(args: argparse.Namespace) -> int:
-    from ionocraft.bench.sim import TARGETS, bench_sim
+def collect(args: argparse.Namespace) -> dict[str, Any]:
+    res: dict[str, Any] = {}
+    w = args.what
+    if w in ("all", "sim"):
+        from ionocraft.bench.sim import bench_sim
 
-    presets = tuple(args.preset) if args.preset else ("physical", "paper")
-    res = bench_sim(presets, min_time_s=args.min_time)
+        res["sim"] = bench_sim(tuple(args.preset) if args.preset else ("physical", "paper"),
+                               min_time_s=args.min_time)
+    if w in ("all", "gemm", "planning"):
+        from ionocraft.bench.gemm import gemm_peak
+
+        res["gemm"] = gemm_peak(min_time_s=args.min_time, device=args.device)
+    if w in ("all", "planning"):
+        from ionocraft.bench.planning import bench_planning
+
+        res["planning"] = bench_planning(args.repeat, dtype=args.dtype, device=args.device,
+                                         peak_gflops=res["gemm"]["peak_gflops"])
+    if w in ("all", "mppi"):
+        from ionocraft.bench.planning import bench_vs_pytorch_mppi
+
+        res["mppi"] = bench_vs_pytorch_mppi(args.repeat)
+    if w in ("all", "train"):
+        from ionocraft.bench.planning import bench_training
+
+        res["train"] = bench_training()
+    if w == "e2e" or (w == "all" and args.e2e):
+        from ionocraft.bench.e2e import bench_e2e
+
+        res["e2e"] = bench_e2e()
+    return res
+
+
+def run(args: argparse.Namespace) -> int:
+    res = collect(args)
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"simulator throughput (numba threads: {res['numba_threads']})")
-    for col in ("preset", "what", "ours", "NumPy reference", "ratio"):
-        table.add_column(col, justify="right")
-    for name, r in res["presets"].items():
-        table.add_row(name, "env.step, 1 robot (steps/s)", f"{r['env_steps_per_s']:,.0f}",
-                      "", "")
-        table.add_row(name, "  = substeps/s", f"{r['env_substeps_per_s']:,.0f}", "", "")
-        for row in r["batches"]:
-            table.add_row(name, f"kernel, batch {row['batch']} (robot-substeps/s)",
-                          f"{row['robot_substeps_per_s']:,.0f}",
-                          f"{row['reference_robot_substeps_per_s']:,.0f}",
-                          f"{row['ratio']:.1f}x")
-    Console().print(table)
-    Console().print(f"targets: one robot >= {TARGETS['one_robot_substeps_per_s']:,} substeps/s; "
-                    f"batch 4096 >= {TARGETS['batch4096_robot_substeps_per_s']:,} "
-                    "robot-substeps/s")
+    t = Table(title="ionocraft benchmarks")
+    for col in ("what", "ours", "reference", "ratio / fraction", "target"):
+        t.add_column(col, justify="right")
+    if "sim" in res:
+        from ionocraft.bench.sim import TARGETS as ST
+
+        for name, r in res["sim"]["presets"].items():
+            t.add_row(f"{name}: env.step, 1 robot", f"{r['env_substeps_per_s']:,.0f} substeps/s",
+                      "", "", f">= {ST['one_robot_substeps_per_s']:,}")
+            for row in r["batches"]:
+                t.add_row(f"{name}: kernel, batch {row['batch']}",
+                          f"{row['robot_substeps_per_s']:,.0f} robot-substeps/s",
+                          f"{row['reference_robot_substeps_per_s']:,.0f} (NumPy)",
+                          f"{row['ratio']:.1f}x",
+                          f">= {ST['batch4096_robot_substeps_per_s']:,}"
+                          if row["batch"] == 4096 else (
+                              f">= {ST['one_robot_substeps_per_s']:,}" if row["batch"] == 1
+                              else ""))
+    if "gemm" in res:
+        t.add_row("float32 GEMM peak", f"{res['gemm']['peak_gflops']:.0f} GFLOP/s",
+                  f"{res['gemm']['threads']} threads", "", "")
+    if "planning" in res:
+        for row in res["planning"]["random_shooting"]:
+            t.add_row(f"MPC step N=500 H=5, {row['robots']} robot(s)",
+                      f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s)", "GEMM peak",
+                      f"{row['fraction_of_gemm_peak']:.2f}",
+                      ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
+    if "mppi" in res and "ratio" in res["mppi"]:
+        m = res["mppi"]
+        t.add_row("MPPI step N=500 H=5, 1 robot", f"{m['ours_ms']:.2f} ms",
+                  f"{m['pytorch_mppi_ms']:.2f} ms (pytorch_mppi)", f"{m['ratio']:.2f}x",
+                  ">= 1.5x")
+    if "train" in res:
+        for row in res["train"]["rows"]:
+            t.add_row(f"training, {row['models']} model(s)",
+                      f"{row['samples_per_s']:,.0f} samples/s", "", "", "")
+    if "e2e" in res:
+        e = res["e2e"]
+        t.add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
+                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "", "<= 180 s, <= 4 GiB")
+        t.add_row("full reproduction (estimate)", f"{e['full_estimate_s'] / 60:.0f} min", "",
+                  "", "<= 45 min")
+    Console(width=140).print(t)
     return 0
