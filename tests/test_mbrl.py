@@ -115,13 +115,13 @@ def test_oracle_and_planner_variants_run():
     oracle = run_mbrl(tiny(n_trials=1, oracle=True))
     assert oracle.records[-1]["controller"] == "oracle_random"
     ens = run_mbrl(tiny(n_trials=1, model=ModelConfig(hidden=8, layers=1, ensemble=2,
-                                                      propagation="fixed")))
+                                                      propagation="fixed", angles="kinematic")))
     assert len(ens.records) == 4
 
 
 def test_references_run():
     cfg = tiny(max_steps=30)
-    for kind in ("hover", "random", "lie_bracket", "oracle"):
+    for kind in ("hover", "level", "random", "lie_bracket", "oracle"):
         recs, flights = run_reference(kind, cfg, [1])
         assert len(recs) == 2 and recs[0]["controller"] == kind
     recs, _ = run_reference("lie_bracket", cfg.with_(max_steps=200), [1], noise=False)

@@ -179,6 +179,27 @@ def test_ensemble_propagation_modes(rng, propagation):
         torch.testing.assert_close(one[0], ret[1])
 
 
+def test_kinematic_angles_follow_the_predicted_rates(rng):
+    """angles='kinematic': Delta angles = dt W^-1(theta, phi) (omega + Delta omega / 2)."""
+    from ionocraft.dynamics import state_derivative
+
+    data = [linear_data(rng, n=100)[0]]
+    dyn, _ = train_dynamics(data, ModelConfig(hidden=8, layers=1, angles="kinematic"),
+                            TrainConfig(epochs=1), [2], control_dt_s=0.01)
+    x = torch.as_tensor(rng.uniform(-0.3, 0.3, size=(1, 6, 12)))
+    u = torch.as_tensor(rng.uniform(0, 7.5e-4, size=(1, 6, 4)))
+    nxt = dyn.predict(x, u)[0].double().numpy()
+    x0 = x[0].numpy()
+    mid = x0.copy()
+    mid[:, 9:12] = 0.5 * (x0[:, 9:12] + nxt[:, 9:12])
+    from ionocraft.params import PAPER
+
+    rates = state_derivative(mid, np.zeros((6, 4)), PAPER)[:, 3:6]
+    np.testing.assert_allclose(nxt[:, 3:6] - x0[:, 3:6], 0.01 * rates, rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError):
+        ModelConfig(angles="quaternion")
+
+
 def test_single_member_propagation_modes_coincide(rng):
     data = [linear_data(rng, n=80)[0]]
     rets = []

@@ -467,7 +467,8 @@ def train_models(config: MBRLConfig, trial: int, data: Sequence[Transitions],
     ids = list(range(config.n_robots) if robots is None else robots)
     gens = [torch_generator(config.seed, r, trial, _MODEL) for r in ids]
     t0 = time.perf_counter()
-    dyn, _ = train_dynamics(data, config.model, config.train, gens, device=config.device)
+    dyn, _ = train_dynamics(data, config.model, config.train, gens, device=config.device,
+                            control_dt_s=config.params.control_dt_s)
     return dyn, time.perf_counter() - t0
 
 
@@ -575,10 +576,17 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
 
 
 # --------------------------------------------------------------------------- references
+def level_reward(x: Any, u: Any = None) -> Any:
+    """-(theta^2 + phi^2): keep level, no interest in yaw (the ``level`` null baseline)."""
+    return -(x[..., THETA] * x[..., THETA] + x[..., PHI] * x[..., PHI])
+
+
 def reference_controller(kind: str, config: MBRLConfig, trial: int,
                          batch: RobotBatch) -> Controller:
-    """``hover`` (m g / 4 each thruster), ``random``, ``lie_bracket`` (eps 0.08 s, published
-    primitives), ``oracle`` (the configured planner over the true simulator)."""
+    """``hover`` (m g / 4 each thruster), ``level`` (random shooting over the true simulator
+    with the yaw-blind reward -(theta^2 + phi^2): the yaw that noise alone produces on a robot
+    that is kept level and does not crash), ``random``, ``lie_bracket`` (eps 0.08 s, published
+    primitives), ``oracle`` (the configured planner and reward over the true simulator)."""
     params = config.params
     ids = range(len(batch))
     lo, hi = config.force_range_N
@@ -596,10 +604,15 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
         gens = [torch_generator(config.seed, r, trial, _ACT) for r in ids]
         return PlannerController(make_planner(config.with_(oracle=True),
                                               TrueDynamics(params, batch), gens))
-    raise ValueError(f"unknown reference {kind!r}; choose hover, random, lie_bracket, oracle")
+    if kind == "level":
+        gens = [torch_generator(config.seed, r, trial, _ACT) for r in ids]
+        return PlannerController(RandomShooting(
+            TrueDynamics(params, batch), level_reward, horizon=config.planner.horizon,
+            n_candidates=500, low=lo, high=hi, rng=gens))
+    raise ValueError(f"unknown reference {kind!r}; choose from {REFERENCES}")
 
 
-REFERENCES = ("hover", "random", "lie_bracket", "oracle")
+REFERENCES = ("hover", "level", "random", "lie_bracket", "oracle")
 
 
 def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *,

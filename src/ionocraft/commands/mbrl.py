@@ -45,7 +45,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=17)
     p.add_argument("--oracle", action="store_true",
                    help="plan with the true simulator instead of a learned model")
-    p.add_argument("--references", default="hover,random,lie_bracket,oracle",
+    p.add_argument("--angles", default="learned", choices=["learned", "kinematic"],
+                   help="Euler-angle change: learned (paper, black box) or integrated from the "
+                        "predicted body rates (grey box)")
+    p.add_argument("--references", default="hover,level,random,lie_bracket,oracle",
                    help="comma-separated reference runs ('' for none)")
     p.add_argument("--keep-models", default="last", choices=["all", "last", "none"])
     p.add_argument("--seed", type=int, default=0)
@@ -82,7 +85,7 @@ def build_config(args: argparse.Namespace) -> Any:
         100 if args.planner == "cem" else 500)
     planner = PlannerConfig(args.planner, args.horizon, n, opts)
     model = ModelConfig(hidden=args.hidden, layers=args.layers, ensemble=args.ensemble,
-                        inputs=args.inputs, propagation=args.propagation)
+                        inputs=args.inputs, propagation=args.propagation, angles=args.angles)
     return MBRLConfig(preset=args.preset, condition=args.condition, n_robots=args.robots,
                       n_trials=args.trials, max_steps=args.steps, reward=args.reward,
                       planner=planner, model=model, train=TrainConfig(epochs=args.epochs),

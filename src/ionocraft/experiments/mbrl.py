@@ -115,10 +115,11 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
     Args:
         config: the MBRL run.
         out: output folder (created).
-        references: any of ``hover``, ``random``, ``lie_bracket``, ``oracle``.
+        references: any of ``hover``, ``level``, ``random``, ``lie_bracket``, ``oracle``.
         reference_trials: flights per robot for hover/random/Lie bracket, flown with the start
             states and noise streams of MPC trials 1..K (default K = n_trials).
-        oracle_trials: flights per robot of the oracle MPC (it plans with the simulator).
+        oracle_trials: flights per robot of the oracle MPC and of ``level`` (they plan with
+            the simulator).
         keep_models: ``"all"`` (every trial's model), ``"last"`` or ``"none"``.
         progress: ``progress(event, info)`` callback (events ``reference``, ``trial``).
         resume: continue a run that was interrupted in ``out``: references already in
@@ -162,7 +163,7 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
         if kind in finished:
             continue
         t0 = time.perf_counter()
-        trials = range(1, (oracle_trials if kind == "oracle" else k_ref) + 1)
+        trials = range(1, (oracle_trials if kind in ("oracle", "level") else k_ref) + 1)
         recs, fls = run_reference(kind, config, list(trials))
         ref_records += recs
         _save_npz(out / "flights" / f"ref_{kind}.npz", fls[0])

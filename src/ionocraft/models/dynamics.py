@@ -19,6 +19,17 @@ Propagation with E > 1 members (Chua et al. 2018):
 * ``"fixed"``: E particles per candidate, particle e always through member e (TS-inf).
 
 Returns are averaged over particles. With E = 1 the three modes coincide.
+
+Angles (``angles``):
+
+* ``"learned"`` (paper: a black-box model): the network's predicted change of every state;
+* ``"kinematic"`` (grey box, our extension): the network's predictions for all states except
+  the Euler angles, whose change is integrated from the predicted body rates with the known
+  rigid-body kinematics, Delta [psi, theta, phi] = dt W^-1(theta, phi) omega_mid,
+  omega_mid = omega_t + Delta omega / 2 (W^-1 from :func:`ionocraft.dynamics.torch_rhs`, the
+  simulator's own equations). The actuation, inertia and rate dynamics stay learned. Motive:
+  the action's effect on yaw over a few steps is a second-order (Lie-bracket) effect, far below
+  the state noise of one step, so a black box fits spurious action-dependence into Delta psi.
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ from ionocraft.models.normalize import Normalizer
 from ionocraft.params import N_STATES
 
 PROPAGATIONS = ("mean", "random", "fixed")
+ANGLE_MODES = ("learned", "kinematic")
 
 
 class LearnedDynamics:
@@ -51,13 +63,16 @@ class LearnedDynamics:
         dtype: precision of the network's forward pass in planning (default float32;
             ``torch.bfloat16`` uses bf16 matrix units where the CPU has them). States, state
             updates and rewards stay float32 whatever this is.
+        angles: ``"learned"`` or ``"kinematic"`` (see the module docstring).
+        control_dt_s: the model's time step (for ``kinematic`` angles).
     """
 
     def __init__(self, net: EnsembleMLP, input_norm: Normalizer, target_norm: Normalizer,
                  state_index: Sequence[int], n_robots: int, n_ensemble: int = 1, *,
                  propagation: str = "mean", sample: bool = False,
                  generators: Sequence[torch.Generator] | None = None,
-                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32) -> None:
+                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,
+                 angles: str = "learned", control_dt_s: float = 0.01) -> None:
         if net.n_members != n_robots * n_ensemble:
             raise ValueError(f"net has {net.n_members} members, expected n_robots * n_ensemble "
                              f"= {n_robots} * {n_ensemble}")
@@ -65,6 +80,8 @@ class LearnedDynamics:
             raise ValueError("normalisers must hold one row per network member")
         if propagation not in PROPAGATIONS:
             raise ValueError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
+        if angles not in ANGLE_MODES:
+            raise ValueError(f"unknown angles mode {angles!r}; choose from {ANGLE_MODES}")
         if input_norm.dim != len(state_index) + 4 or target_norm.dim != N_STATES:
             raise ValueError("normaliser widths do not match state_index + 4 inputs / 12 targets")
         self.net = net
@@ -84,6 +101,9 @@ class LearnedDynamics:
         self.state_dtype = torch.float32
         self._params: dict[tuple[int, ...], list[torch.Tensor]] = {}
         self._buffers: dict[tuple[Any, ...], torch.Tensor] = {}
+        self.angles = angles
+        self.control_dt_s = float(control_dt_s)
+        self._rhs: Any = None
 
     # ------------------------------------------------------------------ helpers
     def members(self, index: torch.Tensor) -> torch.Tensor:
@@ -175,7 +195,29 @@ class LearnedDynamics:
             delta = self._delta(inp, index).reshape(r, e, k, N_STATES)
         if ep == 1 and e > 1:  # "mean" propagation
             delta = delta.mean(dim=1, keepdim=True)
+        if self.angles == "kinematic":
+            delta = self._kinematic_angles(x, delta)
         return x + delta
+
+    def _kinematic_angles(self, x: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+        """Replace the predicted Euler-angle change by dt W^-1(theta, phi) omega_mid."""
+        from ionocraft.dynamics import pack_params, torch_rhs
+        from ionocraft.params import IonocraftParams
+
+        if self._rhs is None:
+            self._rhs = torch_rhs()
+            # the Euler-angle rows of the rhs use no parameters; any valid pack will do
+            self._pack = torch.as_tensor(pack_params(IonocraftParams())[0], dtype=x.dtype,
+                                         device=x.device)
+            self._u0 = torch.zeros(4, dtype=x.dtype, device=x.device)
+        mid = x.expand_as(delta).clone()
+        mid[..., 9:12] += 0.5 * delta[..., 9:12]
+        s = mid.movedim(-1, 0)
+        out = torch.empty_like(s)
+        self._rhs(out, s, self._u0, self._pack)
+        delta = delta.clone()
+        delta[..., 3:6] = self.control_dt_s * out[3:6].movedim(0, -1)
+        return delta
 
     # ------------------------------------------------------------------ planner API
     @torch.inference_mode()

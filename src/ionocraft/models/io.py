@@ -64,6 +64,8 @@ def save_dynamics(dynamics: LearnedDynamics, path: str | Path,
         "state_index": dynamics.state_index.tolist(),
         "propagation": dynamics.propagation,
         "sample": dynamics.sample,
+        "angles": dynamics.angles,
+        "control_dt_s": dynamics.control_dt_s,
         "input_norm": dynamics.input_norm.to_dict(),
         "target_norm": dynamics.target_norm.to_dict(),
         "extra": extra or {},
@@ -129,7 +131,9 @@ def load_dynamics(path: str | Path, *, device: str = "cpu",
                                Normalizer.from_dict(meta["target_norm"]), meta["state_index"],
                                r, e, propagation=meta["propagation"],
                                sample=bool(meta.get("sample", False)),
-                               generators=generators, device=device)
+                               generators=generators, device=device,
+                               angles=meta.get("angles", "learned"),
+                               control_dt_s=float(meta.get("control_dt_s", 0.01)))
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError) as exc:

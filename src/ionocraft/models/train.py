@@ -27,7 +27,7 @@ import torch
 from numpy.typing import NDArray
 
 from ionocraft.models.data import Transitions, input_index
-from ionocraft.models.dynamics import PROPAGATIONS, LearnedDynamics
+from ionocraft.models.dynamics import ANGLE_MODES, PROPAGATIONS, LearnedDynamics
 from ionocraft.models.mlp import ACTIVATIONS, EnsembleMLP, MLPSpec, gaussian_nll
 from ionocraft.models.normalize import Normalizer
 from ionocraft.params import N_ACTIONS, N_STATES
@@ -68,6 +68,8 @@ class ModelConfig:
     hidden, layers, activation: the MLP. ensemble: E members per robot (1 = paper).
     inputs: ``"all"`` 12 states (paper) or ``"attitude"`` (theta, phi, omega) + 4 actions.
     propagation: ``mean``/``random``/``fixed`` (ensembles). sample: add aleatoric noise.
+    angles: ``"learned"`` (paper, black box) or ``"kinematic"`` (Euler-angle change integrated
+    from the predicted body rates; see :mod:`ionocraft.models.dynamics`).
     """
 
     hidden: int = 250
@@ -77,6 +79,7 @@ class ModelConfig:
     inputs: str | tuple[int, ...] = "all"
     propagation: str = "mean"
     sample: bool = False
+    angles: str = "learned"
 
     def __post_init__(self) -> None:
         if self.hidden < 1 or self.layers < 1 or self.ensemble < 1:
@@ -87,6 +90,8 @@ class ModelConfig:
             raise ValueError(f"unknown propagation {self.propagation!r}; choose from "
                              f"{PROPAGATIONS}")
         input_index(self.inputs)
+        if self.angles not in ANGLE_MODES:
+            raise ValueError(f"unknown angles mode {self.angles!r}; choose from {ANGLE_MODES}")
 
     @property
     def state_index(self) -> tuple[int, ...]:
@@ -259,7 +264,8 @@ def _generator(seed_or_gen: torch.Generator | int) -> torch.Generator:
 def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL,
                    train: TrainConfig = PAPER_TRAIN,
                    generators: Sequence[torch.Generator | int] | None = None, *,
-                   device: str = "cpu") -> tuple[LearnedDynamics, FitResult]:
+                   device: str = "cpu", control_dt_s: float = 0.01) -> (
+                       tuple[LearnedDynamics, FitResult]):
     """Fit one model (E members) per robot on that robot's transitions, from scratch.
 
     Args:
@@ -268,6 +274,7 @@ def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL
         generators: one ``torch.Generator`` (or seed) per robot: initial weights, bootstrap,
             shuffles and (for ``random`` propagation) planning-time draws.
         device: where the returned dynamics plans (training runs on CPU).
+        control_dt_s: time step of the transitions (for ``kinematic`` angles).
     """
     r = len(data)
     if r < 1:
@@ -296,7 +303,8 @@ def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL
         p.requires_grad_(False)
     dyn = LearnedDynamics(net, in_norm.repeat_interleave(e), out_norm.repeat_interleave(e),
                           sidx, r, e, propagation=model.propagation, sample=model.sample,
-                          generators=gens, device=device)
+                          generators=gens, device=device, angles=model.angles,
+                          control_dt_s=control_dt_s)
     return dyn, result
 
 

@@ -76,6 +76,8 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path,
         ax.plot(t, med, "o-", color=color, label=f"MBRL {_label(d)} median", ms=4)
         refs = _read(d / "references.csv")
         styles = {"hover": ("hover null baseline", ":", "0.4"),
+                  "level": ("kept level by oracle, yaw-blind (noise only)", (0, (3, 1, 1, 1)),
+                            "0.55"),
                   "lie_bracket": ("Lie bracket eps 0.08 s, same noise", "-.", "k"),
                   "oracle": ("oracle MPC (true model)", "--", (0.7, 0.1, 0.1))}
         for ctrl, (lab, ls, c) in styles.items():
