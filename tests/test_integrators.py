@@ -7,9 +7,10 @@ from conftest import random_states
 from ionocraft import reference
 from ionocraft.dynamics import pack_params, rhs_into
 from ionocraft.integrators import integrate
+from ionocraft.kernels import LANES
 from ionocraft.params import PAPER, PHYSICAL
 from ionocraft.robots import RobotBatch
-from ionocraft.sim import advance
+from ionocraft.sim import PARALLEL_MIN_BATCH, advance
 
 
 def _error(method, dt, x0, u, packed, t_end=0.08):
@@ -30,8 +31,9 @@ def test_convergence_order(method, order, rng):
 
 
 @pytest.mark.parametrize("params", [PHYSICAL, PAPER], ids=lambda p: p.name)
-@pytest.mark.parametrize("n", [1, 5, 100])
+@pytest.mark.parametrize("n", [1, 5, LANES - 1, LANES + 1, PARALLEL_MIN_BATCH + 3])
 def test_numba_kernel_equals_numpy_and_reference(params, n, rng):
+    """Compiled kernel (serial and threaded, at chunk boundaries) == NumPy == matrix form."""
     robots = RobotBatch.sample(params, n, rng)
     x0 = random_states(rng, n, angle=0.4, rate=2.0)
     u = rng.uniform(0, 0.4e-3, size=(n, 4))

@@ -5,9 +5,9 @@ import pytest
 
 from conftest import random_states
 from ionocraft import kernels
-from ionocraft.params import PAPER, PHYSICAL
+from ionocraft.params import PHYSICAL
 from ionocraft.robots import RobotBatch
-from ionocraft.sim import PARALLEL_MIN_BATCH, advance
+from ionocraft.sim import advance
 
 
 def test_sincos_matches_numpy(rng):
@@ -35,19 +35,6 @@ def test_generated_source_comes_from_rhs_into():
     assert src.startswith("def rhs_lane(out, s, u, p, i):")
     assert "s[4 * W + i]" in src and "out[11 * W + i]" in src and "p[20 * W + i]" in src
     assert "s[4]" not in src
-
-
-@pytest.mark.parametrize("params", [PHYSICAL, PAPER], ids=lambda p: p.name)
-@pytest.mark.parametrize("n", [1, kernels.LANES - 1, kernels.LANES + 1, PARALLEL_MIN_BATCH + 3])
-def test_kernel_equals_numpy_at_chunk_boundaries(params, n, rng):
-    robots = RobotBatch.sample(params, n, rng)
-    x0 = random_states(rng, n, angle=0.5, rate=2.0)
-    u = rng.uniform(0, 0.5e-3, size=(n, 4))
-    a = x0.copy()
-    advance(a, u, robots.packed, params.dynamics_dt_s, 10, params.integrator, "numba")
-    b = x0.copy()
-    advance(b, u, robots.packed, params.dynamics_dt_s, 10, params.integrator, "numpy")
-    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
 
 def test_shared_parameters_broadcast(rng):
