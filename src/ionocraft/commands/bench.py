@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         e = res["e2e"]
         t.add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
                   f"peak {e['quick_peak_rss_gib']:.2f} GiB", "", "<= 180 s, <= 4 GiB")
-        t.add_row("full reproduction (estimate)", f"{e['full_estimate_s'] / 60:.0f} min", "",
-                  "", "<= 45 min")
+        t.add_row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
+                  "all flights full length", "", "<= 45 min")
     Console(width=140).print(t)
     return 0
