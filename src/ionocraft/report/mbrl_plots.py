@@ -160,26 +160,28 @@ def plot_euler_response(run_dir: str | Path, path: str | Path, trial: int | None
 def plot_primitives(run_dir: str | Path, path: str | Path, trial: int | None = None,
                     robot: int | None = None, n_steps: int = 25,
                     names: Sequence[str] = ("+pitch", "+roll", "-pitch", "-roll", "equil"),
-                    lie_eps_s: float = 0.05) -> Path:
-    """Chosen primitive per step (first ``n_steps``) beside the Lie-bracket sequence that
-    holds each primitive ``lie_eps_s`` (paper: 0.05 s = 5 steps)."""
+                    lie_eps_s: float = 0.05, start: int = 0) -> Path:
+    """Chosen primitive per step (``n_steps`` from step ``start``; the paper shows the first
+    25) beside the Lie-bracket sequence that holds each primitive ``lie_eps_s`` (paper:
+    0.05 s = 5 steps)."""
     from ionocraft.control.lie_bracket import LieBracketController
     from ionocraft.experiments.mbrl import load_flights, primitive_similarity
 
     t_pick, r_pick = pick_flight(run_dir, trial)
     robot = r_pick if robot is None else robot
     fl = load_flights(Path(run_dir) / "flights" / f"trial_{t_pick}.npz")
-    ch = fl.choices[robot, :n_steps]
+    ch = fl.choices[robot, start:start + n_steps]
     chosen = [names[i] if i >= 0 else "none" for i in ch]
     lie = LieBracketController(eps_s=lie_eps_s).sequence(n_steps)
     sim = primitive_similarity(chosen, lie)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 2.8), constrained_layout=True)
-    k = np.arange(len(chosen))
+    k = start + np.arange(len(chosen))
     ax.plot(k, [names.index(c) if c in names else np.nan for c in chosen], "+",
             color=COLORS["roll"], ms=9, mew=2, label="MBRL actions (constrained)")
-    ax.plot(k, [names.index(c) for c in lie], "o", mfc="none", color=COLORS["pitch"], ms=8,
+    ax.plot(k[:len(lie)], [names.index(c) for c in lie][:len(k)], "o", mfc="none",
+            color=COLORS["pitch"], ms=8,
             label=f"Lie bracket (eps = {lie_eps_s} s)")
     ax.set_yticks(range(len(names)))
     ax.set_yticklabels([f"u{n}" if n != "equil" else "u_equil" for n in names])
@@ -217,4 +219,9 @@ def plot_run(run_dirs: Sequence[str | Path], fig_dir: str | Path) -> list[Path]:
             planner = ""
         if planner == "constrained":
             figs.append(plot_primitives(d, fig_dir / f"primitives_{d.name}.png"))
+            try:
+                figs.append(plot_primitives(d, fig_dir / f"primitives_{d.name}_step500.png",
+                                            start=500))
+            except (IndexError, ValueError):
+                pass
     return figs
