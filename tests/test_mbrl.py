@@ -13,6 +13,7 @@ from ionocraft.experiments.mbrl import (
     read_csv,
     run_experiment,
     similarity_null,
+    write_csv,
 )
 from ionocraft.mbrl import (
     MBRLConfig,
@@ -199,6 +200,34 @@ def test_cli_runs_tiny(tmp_path):
     assert (out / "figures" / "learning_curve.png").is_file()
     assert main(["mbrl", "--replot", str(out)]) == 0
     assert main(["mbrl", "--planner", "random", "--iterations", "3", "--out", str(out)]) == 2
+
+
+def test_cli_resumes_an_interrupted_run_and_restart_starts_over(tmp_path):
+    """The same command continues a run cut after trial 1 and ends with the uninterrupted
+    run's numbers; a different configuration in the folder is refused; --restart starts over."""
+    from ionocraft.cli import main
+
+    args = ["mbrl", "--robots", "2", "--steps", "20", "--candidates", "8", "--horizon", "2",
+            "--hidden", "8", "--layers", "1", "--epochs", "1", "--references", ""]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert main([*args, "--trials", "2", "--out", str(full)]) == 0
+    assert main([*args, "--trials", "2", "--out", str(cut)]) == 0
+    rows = read_csv(cut / "trials.csv")
+    write_csv(cut / "trials.csv", [r for r in rows if r["trial"] <= 1])  # "killed" mid-run
+    (cut / "flights" / "trial_2.npz").unlink()
+    kept = (cut / "flights" / "trial_1.npz").stat().st_mtime_ns
+    assert main([*args, "--trials", "2", "--out", str(cut)]) == 0
+    assert (cut / "flights" / "trial_1.npz").stat().st_mtime_ns == kept  # not flown again
+    assert (cut / "flights" / "trial_2.npz").is_file()
+    def numbers(path):  # every column but the wall-clock ones; NaN == NaN
+        return json.dumps([{k: v for k, v in r.items() if k not in ("plan_ms", "train_s")}
+                           for r in read_csv(path)])
+
+    assert numbers(cut / "trials.csv") == numbers(full / "trials.csv")
+    assert main([*args, "--trials", "3", "--out", str(cut)]) == 2  # different configuration
+    assert main([*args, "--trials", "1", "--restart", "--out", str(cut)]) == 0
+    assert max(r["trial"] for r in read_csv(cut / "trials.csv")) == 1
+    assert not (cut / "flights" / "trial_2.npz").exists()
 
 
 def test_transitions_reexported():

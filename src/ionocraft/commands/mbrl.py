@@ -8,6 +8,8 @@ Example (the paper's learning curve, one condition)::
 Writes trials.csv, references.csv, summary.csv, config.json, flights/ and models/ into
 ``--out`` (see :mod:`ionocraft.experiments.mbrl`) and draws the figures from those files.
 ``--replot DIR [DIR ...]`` redraws figures from finished runs without running anything.
+An interrupted run continues where it stopped when the same command is given again (the
+folder's config.json must match; ``--restart`` discards what the folder holds instead).
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu or cuda[:n] (planning)")
     p.add_argument("--out", default="results/mbrl", help="output folder")
+    p.add_argument("--restart", action="store_true",
+                   help="start over instead of resuming the run already in --out")
     p.add_argument("--replot", nargs="+", metavar="DIR", default=None,
                    help="only redraw the figures of finished runs (first DIR gets them)")
     p.set_defaults(func=run)
@@ -70,6 +74,17 @@ def _options(items: list[str]) -> dict[str, Any]:
         except json.JSONDecodeError:
             out[key] = value
     return out
+
+
+def _discard_run(out: Path) -> None:
+    """Remove the files a previous ``ionocraft mbrl`` run wrote into ``out`` (only those)."""
+    import shutil
+
+    for name in ("config.json", "run_info.json", "trials.csv", "references.csv",
+                 "summary.csv"):
+        (out / name).unlink(missing_ok=True)
+    for name in ("flights", "models", "figures"):
+        shutil.rmtree(out / name, ignore_errors=True)
 
 
 def build_config(args: argparse.Namespace) -> Any:
@@ -131,8 +146,12 @@ def run(args: argparse.Namespace) -> int:
                           f"{s['model_data_s_median']:.1f}", f"{info['train_s']:.1f}")
         console.print(table)
 
+    if args.restart:
+        _discard_run(out)
+    elif (out / "trials.csv").is_file():
+        console.print(f"resuming the run in {out} (--restart to start over)")
     run_experiment(config, out, references=refs, keep_models=args.keep_models,
-                   progress=progress)
+                   progress=progress, resume=not args.restart)
     figs = plot_run([out], out / "figures")
     for f in figs:
         console.print(f"figure: {f}")
