@@ -263,3 +263,39 @@ def test_paper_scale_kinematic_model_stops_crashing(tmp_path, condition):
     assert late and not any(r["crashed"] for r in late)
     level = np.median([r["yaw_rate_deg_s"] for r in read_csv(out / "references.csv")])
     assert np.median([r["yaw_rate_deg_s"] for r in late]) > level
+
+
+def test_run_digest_counts_trials_to_crash_free():
+    from ionocraft.experiments.mbrl import run_digest
+
+    def rec(trial, robot, yaw, crashed, data):
+        return {"trial": trial, "robot": robot, "yaw_rate_deg_s": yaw, "crashed": crashed,
+                "model_data_s": data}
+
+    rows = [rec(0, 0, 50.0, True, 0.0), rec(0, 1, 40.0, True, 0.0),   # random trial: ignored
+            rec(1, 0, 20.0, True, 5.0), rec(1, 1, 2.0, False, 5.0),
+            rec(2, 0, 9.0, False, 12.0), rec(2, 1, 3.0, True, 12.0),
+            rec(3, 0, 14.0, False, 25.0), rec(3, 1, 16.0, False, 22.0),
+            rec(4, 0, 12.0, False, 35.0), rec(4, 1, 13.0, False, 32.0)]
+    d = run_digest(rows)
+    assert d["trials"] == 4 and d["crash_free_from"] == 3
+    assert d["final_median"] == 12.5 and d["best_median"] == 15.0 and d["best_trial"] == 3
+    assert d["max"] == 20.0 and d["final_crash_rate"] == 0.0
+    assert d["trained_flights"] == 4 and d["trained_crash_rate"] == 0.0
+    assert run_digest(rows[:6])["crash_free_from"] is None
+
+
+def test_planner_ceiling_rows_and_bad_input():
+    from ionocraft.experiments.ceiling import planner_ceiling
+
+    cfg = MBRLConfig(n_robots=2, max_steps=20)
+    rows = planner_ceiling(cfg, ["random", "mppi"], [3])
+    assert [(r["planner"], r["horizon"]) for r in rows] == [("random", 3), ("mppi", 3)]
+    again = planner_ceiling(cfg, ["random", "mppi"], [3])
+    for a, b in zip(rows, again, strict=True):  # same seed, same numbers (but wall-clock)
+        assert {k: v for k, v in a.items() if k != "plan_ms"} == {
+            k: v for k, v in b.items() if k != "plan_ms"}
+    with pytest.raises(ValueError, match="unknown planner"):
+        planner_ceiling(cfg, ["gradient"], [3])
+    with pytest.raises(ValueError, match="horizons"):
+        planner_ceiling(cfg, ["random"], [0])

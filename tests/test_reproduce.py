@@ -149,3 +149,42 @@ def test_ray_executor_gives_identical_results(tmp_path):
                    capture_output=True, timeout=600)
     assert _unit_results(local) == _unit_results(remote)
     assert len(_unit_results(local)) == 4
+
+
+def test_beyond_section_compares_runs_and_planner_ceilings(tmp_path):
+    """The 'beyond the paper' units (grey-box MBRL run, planner ceilings) run and the report
+    compares them with the paper's run in a table, a CSV and figures."""
+    from ionocraft.experiments.mbrl import read_csv
+    from ionocraft.experiments.reproduce import reproduce
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY_MBRL + """
+[planner_ceiling]
+conditions = ["nominal"]
+planners = ["random", "cem"]
+horizons = [2, 4]
+base = { n_robots = 2, max_steps = 30 }
+""")
+    out = reproduce(tmp_path / "out", quick=True, config=cfg, show_progress=False,
+                    only=["planner_ceiling", "mbrl/learning_curve/nominal",
+                          "mbrl/grey_box/nominal"])
+    ceiling = read_csv(out / "tables" / "planner_ceiling.csv")
+    assert [(r["planner"], r["horizon"]) for r in ceiling] == [
+        ("random", 2), ("random", 4), ("cem", 2), ("cem", 4)]
+    assert all(r["n"] == 2 and 0 <= r["crash_rate"] <= 1 for r in ceiling)
+    runs = read_csv(out / "tables" / "mbrl_comparison.csv")
+    assert {(r["run"], r["model"]) for r in runs} == {("learning_curve", "black box"),
+                                                      ("grey_box", "grey box")}
+    report = (out / "report.md").read_text()
+    assert "Beyond the paper" in report and "figures/planner_ceiling.png" in report
+    assert (out / "figures" / "mbrl_comparison.png").is_file()
+
+
+def test_planner_ceiling_config_errors(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[planner_ceiling]\nplanners = ['gradient']\n")
+    with pytest.raises(ConfigError, match="planner_ceiling.planners: unknown"):
+        load_config(path=p)
+    p.write_text("[planner_ceiling]\nbase = { n_robots = 0 }\n")
+    with pytest.raises(ConfigError, match="planner_ceiling"):
+        load_config(path=p)

@@ -281,3 +281,44 @@ def similarity_null(reference: Sequence[str], names: Sequence[str], n_draws: int
     vals = [primitive_similarity([names[i] for i in rng.integers(len(names), size=len(
         reference))], reference)["match"] for _ in range(n_draws)]
     return {"mean": float(np.mean(vals)), "p95": float(np.percentile(vals, 95))}
+
+
+def run_digest(records: Sequence[dict[str, Any]], min_data_s: float = 20.0) -> dict[str, Any]:
+    """One line per run for comparing models and planners (MPC trials only, trial >= 1).
+
+    ``final_median`` / ``final_crash_rate``: the last trial. ``best_median``: the best trial's
+    median. ``max``: the largest single-robot yaw rate. ``crash_free_from``: the first trial
+    from which no robot crashes in any later trial (None if the last trial has crashes) --
+    "how fast it learns to stay up". ``trained_crash_rate``: crash fraction of the flights
+    whose model had >= ``min_data_s`` seconds of data (the paper: 0 with the sliding reward).
+    ``trained_median``: median yaw rate of those flights.
+    """
+    rows = [r for r in records if int(r["trial"]) >= 1]
+    if not rows:
+        return {"trials": 0}
+    trials = sorted({int(r["trial"]) for r in rows})
+
+    def at(t: int) -> list[dict[str, Any]]:
+        return [r for r in rows if int(r["trial"]) == t]
+
+    med = {t: float(np.median([float(r["yaw_rate_deg_s"]) for r in at(t)])) for t in trials}
+    crash = {t: float(np.mean([bool(r["crashed"]) for r in at(t)])) for t in trials}
+    free_from = None
+    for t in reversed(trials):
+        if crash[t] > 0:
+            break
+        free_from = t
+    trained = [r for r in rows if float(r.get("model_data_s", 0.0) or 0.0) >= min_data_s]
+    return {
+        "trials": trials[-1], "final_median": med[trials[-1]],
+        "final_crash_rate": crash[trials[-1]], "best_median": max(med.values()),
+        "best_trial": max(med, key=lambda t: med[t]),
+        "max": float(max(float(r["yaw_rate_deg_s"]) for r in rows)),
+        "crash_free_from": free_from,
+        "trained_flights": len(trained),
+        "trained_crash_rate": (float(np.mean([bool(r["crashed"]) for r in trained]))
+                               if trained else float("nan")),
+        "trained_median": (float(np.median([float(r["yaw_rate_deg_s"]) for r in trained]))
+                           if trained else float("nan")),
+        "medians": [med[t] for t in trials], "crash_rates": [crash[t] for t in trials],
+    }

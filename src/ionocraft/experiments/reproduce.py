@@ -116,6 +116,37 @@ class StabilisedConfig:
 
 
 @dataclass(frozen=True)
+class PlannerCeilingConfig:
+    """Oracle MPC (planning on the true simulator) for each planner x horizon."""
+
+    conditions: list[str] = field(default_factory=lambda: ["nominal", "variation"])
+    planners: list[str] = field(default_factory=lambda: ["random", "cem", "mppi"])
+    horizons: list[int] = field(default_factory=lambda: [5, 10, 20])
+    base: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from ionocraft.experiments.ceiling import CEILING_PLANNERS
+
+        bad = sorted(set(self.planners) - set(CEILING_PLANNERS))
+        if bad:
+            raise ConfigError(f"planner_ceiling.planners: unknown {bad}; choose from "
+                              f"{sorted(CEILING_PLANNERS)}")
+        if any(h < 1 for h in self.horizons):
+            raise ConfigError("planner_ceiling.horizons must be integers >= 1")
+        for cond in self.conditions:
+            self.mbrl_config(cond, 0)
+
+    def mbrl_config(self, condition: str, seed: int) -> dict[str, Any]:
+        from ionocraft.mbrl import MBRLConfig
+
+        try:
+            return MBRLConfig.from_dict(deep_merge(self.base, {"condition": condition,
+                                                               "seed": seed})).to_dict()
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"planner_ceiling ({condition}): {exc}") from None
+
+
+@dataclass(frozen=True)
 class MBRLRunSpec:
     name: str
     conditions: list[str] = field(default_factory=lambda: ["nominal"])
@@ -166,6 +197,7 @@ class ReproduceConfig:
     crash_claim: CrashClaimConfig = field(default_factory=CrashClaimConfig)
     stabilised: StabilisedConfig = field(default_factory=StabilisedConfig)
     mbrl: MBRLSection = field(default_factory=MBRLSection)
+    planner_ceiling: PlannerCeilingConfig = field(default_factory=PlannerCeilingConfig)
     quick: dict[str, Any] = field(default_factory=dict)
 
 
@@ -211,13 +243,21 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                           {"preset": st.preset, "eps_s": st.eps_s, "robots": st.robots,
                            "seed": cfg.seed, "variation": var, "noise_std": st.noise_std},
                           cost=st.robots / 50))
+    pc = cfg.planner_ceiling
+    for cond in pc.conditions:
+        c = pc.mbrl_config(cond, cfg.seed)
+        cost = 0.5 + len(pc.planners) * sum(pc.horizons) * c["n_robots"] * c["max_steps"] / 2e5
+        units.append(Unit(f"planner_ceiling/{cond}", f"{mod}:planner_ceiling_unit",
+                          {"config": c, "planners": pc.planners, "horizons": pc.horizons},
+                          cost=cost))
     m = cfg.mbrl
     for run in m.runs:
         refs = m.references if run.references is None else run.references
         for cond in run.conditions:
             for seed in run.seeds:
                 c = m.mbrl_config(run, cond, seed)
-                cost = 5.0 + c["n_robots"] * (c["n_trials"] + 1) * c["max_steps"] / 2000
+                cost = (5.0 + c["n_robots"] * (c["n_trials"] + 1) * c["max_steps"] / 2000) * (
+                    1 + 0.5 * (c["model"]["ensemble"] - 1))
                 units.append(Unit(f"mbrl/{run.name}/{cond}/seed{seed}", f"{mod}:mbrl_unit",
                                   {"config": c, "references": refs,
                                    "reference_trials": m.reference_trials}, cost=cost))

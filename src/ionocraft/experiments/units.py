@@ -93,3 +93,13 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
 
     return {"trials": clean(read_csv(workdir / "trials.csv")),
             "references": clean(read_csv(workdir / "references.csv"))}
+
+
+def planner_ceiling_unit(config: dict[str, Any], planners: list[str], horizons: list[int],
+                         workdir: Path) -> dict[str, Any]:
+    """Each planner x horizon flown on the true simulator (the oracle MPC): its ceiling."""
+    from ionocraft.experiments.ceiling import planner_ceiling
+    from ionocraft.mbrl import MBRLConfig
+
+    rows = planner_ceiling(MBRLConfig.from_dict(config), planners, horizons)
+    return {"rows": [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]}

@@ -6,7 +6,10 @@
 * :func:`plot_crash_rates` -- crash fraction per trial;
 * :func:`plot_euler_response` -- yaw, pitch, roll of one MBRL flight;
 * :func:`plot_primitives` -- the constrained planner's primitives over the first steps beside
-  the Lie-bracket sequence.
+  the Lie-bracket sequence;
+* :func:`plot_run_comparison` -- median yaw rate per trial of several runs (model x planner),
+  one panel per condition, crash-free trials marked;
+* :func:`plot_planner_ceiling` -- oracle-MPC yaw rate against the planning horizon.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ def _label(run_dir: Path) -> str:
     except (OSError, KeyError, ValueError):
         return run_dir.name
     extra = "" if cfg["model"]["ensemble"] == 1 else f", E={cfg['model']['ensemble']}"
+    if cfg["model"].get("angles") == "kinematic":
+        extra += ", grey box"
     return f"{cfg['condition']} ({cfg['planner']['name']}, {cfg['reward']}{extra})"
 
 
@@ -191,6 +196,81 @@ def plot_primitives(run_dir: str | Path, path: str | Path, trial: int | None = N
                  fontsize=8)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, frameon=False, loc="upper right")
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path
+
+
+def plot_run_comparison(runs: dict[str, str | Path], path: str | Path) -> Path:
+    """Median yaw rate per MPC trial for each labelled run folder, one panel per condition.
+
+    Filled markers: no robot crashed in that trial; open markers: some crashed.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data: dict[str, list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for label, d in runs.items():
+        rows = [r for r in _read(Path(d) / "trials.csv") if int(r["trial"]) > 0]
+        if not rows:
+            continue
+        cond = str(rows[0]["condition"])
+        t, vals = _per_trial(rows, "yaw_rate_deg_s")
+        _, crash = _per_trial(rows, "crashed")
+        data.setdefault(cond, []).append((label, t, np.array([np.nanmedian(v) for v in vals]),
+                                          np.array([np.mean(c) for c in crash])))
+    conds = sorted(data) or ["(no runs)"]
+    fig, axes = plt.subplots(1, len(conds), figsize=(5.5 * len(conds), 3.8), sharey=True,
+                             constrained_layout=True, squeeze=False)
+    labels = list(runs)
+    for ax, cond in zip(axes[0], conds, strict=True):
+        for label, t, med, crash in data.get(cond, []):
+            color = RUN_COLORS[labels.index(label) % len(RUN_COLORS)]
+            ax.plot(t, med, "-", color=color, lw=1.2, label=label)
+            ok = crash == 0
+            ax.plot(t[ok], med[ok], "o", color=color, ms=5)
+            ax.plot(t[~ok], med[~ok], "o", mfc="white", color=color, ms=5)
+        ax.axhline(PAPER_LIE_BRACKET_DEG_S, ls="--", color="k", lw=1,
+                   label=f"paper: Lie-bracket peak {PAPER_LIE_BRACKET_DEG_S} deg/s")
+        ax.set_title(cond)
+        ax.set_xlabel("MPC trial (filled: no robot crashed)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("median yaw rate (deg/s)")
+    axes[0][-1].legend(fontsize=7, frameon=False, loc="lower right")
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path
+
+
+def plot_planner_ceiling(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Oracle-MPC median yaw rate (35-65th percentile bars) against horizon, per planner."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    conds = sorted({str(r["condition"]) for r in rows}) or ["(no rows)"]
+    planners = list(dict.fromkeys(str(r["planner"]) for r in rows))
+    fig, axes = plt.subplots(1, len(conds), figsize=(4.5 * len(conds), 3.5), sharey=True,
+                             constrained_layout=True, squeeze=False)
+    for ax, cond in zip(axes[0], conds, strict=True):
+        for i, name in enumerate(planners):
+            rr = sorted((r for r in rows if r["condition"] == cond and r["planner"] == name),
+                        key=lambda r: r["horizon"])
+            h = np.array([r["horizon"] for r in rr], float) * (1 + 0.03 * (i - 1))
+            med = np.array([r["median"] for r in rr])
+            err = np.array([[m - r["p35"] for m, r in zip(med, rr, strict=True)],
+                            [r["p65"] - m for m, r in zip(med, rr, strict=True)]])
+            crash = [r["crash_rate"] for r in rr]
+            lab = name + ("" if not any(crash) else f" (crashes up to {max(crash):.0%})")
+            ax.errorbar(h, med, yerr=err, fmt="o-", capsize=3, ms=4, label=lab,
+                        color=RUN_COLORS[i % len(RUN_COLORS)])
+        ax.axhline(PAPER_LIE_BRACKET_DEG_S, ls="--", color="k", lw=1,
+                   label=f"paper: Lie-bracket peak {PAPER_LIE_BRACKET_DEG_S}")
+        ax.set_xscale("log")
+        hs = sorted({int(r["horizon"]) for r in rows}) or [1]
+        ax.set_xticks(hs, [str(x) for x in hs])
+        ax.set_xlabel("horizon H (10 ms steps)")
+        ax.set_title(f"oracle MPC, {cond}")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("median yaw rate (deg/s)")
+    axes[0][-1].legend(fontsize=7, frameon=False)
     fig.savefig(path, dpi=140)
     plt.close(fig)
     return path

@@ -148,6 +148,99 @@ def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     doc.add(Figure(fig, f"Yaw, pitch and roll of the median robot of the last trial ({k})."))
 
 
+def _run_config(out: Path, key: str) -> dict[str, Any]:
+    import json
+
+    try:
+        return dict(json.loads((run_dir(out, key) / "config.json").read_text())["mbrl"])
+    except (OSError, KeyError, ValueError):
+        return {}
+
+
+def _describe(cfg: dict[str, Any]) -> tuple[str, str]:
+    """(model, planner) in words, from a run's config.json."""
+    m, p = cfg.get("model", {}), cfg.get("planner", {})
+    model = "grey box" if m.get("angles") == "kinematic" else "black box"
+    if m.get("ensemble", 1) > 1:
+        model += f", ensemble {m['ensemble']} ({m.get('propagation', 'mean')})"
+    name = p.get("name", "?")
+    n = p.get("n_candidates", "?")
+    iters = p.get("options", {}).get("iterations")
+    planner = f"{name} N={n}" + (f" x {iters}" if iters else "") + f", H={p.get('horizon')}"
+    return model, planner
+
+
+def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    from ionocraft.experiments.mbrl import run_digest, write_csv
+    from ionocraft.report.mbrl_plots import plot_planner_ceiling, plot_run_comparison
+
+    doc.add(Heading("Beyond the paper: models and planners"))
+    keys = [k for k in sorted(res) if k.startswith("mbrl/")
+            and _run_config(out, k).get("planner", {}).get("name") != "constrained"]
+    ceiling = [r for k in sorted(res) if k.startswith("planner_ceiling/")
+               for r in res[k]["rows"]]
+    if not keys and not ceiling:
+        doc.add(Paragraph("*Not run.*"))
+        return
+    doc.add(Paragraph(
+        f"The aim: on the honest yaw-rate metric, with no crash, a median at the last trial "
+        f"above the Lie-bracket peak of {PAPER_LIE_PEAK} deg/s in both conditions. "
+        "Black box: the paper's model (all 12 state changes learned). Grey box: the model "
+        "learns the change of the body rates and velocities; the Euler-angle change is "
+        "integrated from the predicted body rates with the kinematic map W^-1 (known "
+        "physics, no fitted parameter). 'crash-free from' is the first trial after which no "
+        "robot of the run crashed again (how many trials it takes to learn to stay up)."))
+    rows, csv_rows = [], []
+    runs_for_plot: dict[str, Path] = {}
+    for k in keys:
+        cfg = _run_config(out, k)
+        d = run_digest(res[k]["trials"])
+        if not d.get("trials"):
+            continue
+        model, planner = _describe(cfg)
+        name, cond = k.split("/")[1], k.split("/")[2]
+        oracle = [float(r["yaw_rate_deg_s"]) for r in res[k]["references"]
+                  if r["controller"] == "oracle"]
+        aim = d["final_median"] > PAPER_LIE_PEAK and d["final_crash_rate"] == 0
+        rows.append([name, cond, model, planner, str(cfg.get("reward", "?")),
+                     _f(d["final_median"]), f"{_f(d['best_median'])} (trial {d['best_trial']})",
+                     _f(d["max"]), f"{100 * d['final_crash_rate']:.0f} %",
+                     str(d["crash_free_from"]) if d["crash_free_from"] is not None else "never",
+                     f"{100 * d['trained_crash_rate']:.0f} %"
+                     if not math.isnan(d["trained_crash_rate"]) else "n/a",
+                     _f(float(np.median(oracle))) if oracle else "-", "yes" if aim else "no"])
+        csv_rows.append({"run": name, "condition": cond, "model": model, "planner": planner,
+                         "reward": cfg.get("reward"), "oracle_median": (
+                             float(np.median(oracle)) if oracle else float("nan")),
+                         **{kk: v for kk, v in d.items() if kk not in ("medians",
+                                                                        "crash_rates")}})
+        runs_for_plot[f"{name}: {model}, {planner}"] = run_dir(out, k)
+    if rows:
+        write_csv(out / "tables" / "mbrl_comparison.csv", csv_rows)
+        fig = plot_run_comparison(runs_for_plot, out / "figures" / "mbrl_comparison.png")
+        doc.add(Figure(fig, "Median yaw rate per MPC trial for every MBRL run (filled marker: "
+                            "no robot crashed in that trial)."))
+        doc.add(Table(["run", "condition", "model", "planner", "reward", "last-trial median",
+                       "best median", "max", "last-trial crashed", "crash-free from",
+                       "crashed, >= 20 s data", "oracle MPC median", "aim met"], rows,
+                      caption="Yaw rates in deg/s over the R robots (table: "
+                              "tables/mbrl_comparison.csv)."))
+    if ceiling:
+        write_csv(out / "tables" / "planner_ceiling.csv", ceiling)
+        fig = plot_planner_ceiling(ceiling, out / "figures" / "planner_ceiling.png")
+        doc.add(Figure(fig, "Each planner on the true simulator (the oracle MPC, sliding "
+                            "reward): what the planner can get out of the reward with a "
+                            "perfect model. Bars: 35-65th percentiles over the robots."))
+        doc.add(Table(["condition", "planner", "N x iterations", "horizon", "median",
+                       "65th", "95th", "max", "crashed"],
+                      [[r["condition"], r["planner"], f"{r['n_candidates']} x "
+                        f"{r['iterations']}", str(r["horizon"]), _f(r["median"]),
+                        _f(r["p65"]), _f(r["p95"]), _f(r["max"]),
+                        f"{100 * r['crash_rate']:.0f} %"] for r in ceiling],
+                      caption="Oracle-MPC yaw rate (deg/s) per planner and horizon (table: "
+                              "tables/planner_ceiling.csv)."))
+
+
 def mbrl_sections(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    for section in (_learning, _crashes, _mimic, _response):
+    for section in (_learning, _crashes, _mimic, _response, _beyond):
         section(doc, res, out)
