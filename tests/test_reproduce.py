@@ -60,6 +60,11 @@ def test_packaged_config_and_quick_profile():
     keys = [u.key for u in build_units(full)]
     assert "lie_table/paper" in keys and "mbrl/learning_curve/variation/seed0" in keys
     assert len(keys) == len(set(keys))
+    extra = set(u.key for u in build_units(load_config(beyond=True))) - set(keys)
+    assert extra == {"planner_ceiling/nominal", "planner_ceiling/variation",
+                     "mbrl/grey_box/nominal/seed0", "mbrl/grey_box/variation/seed0",
+                     "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
+                     "mbrl/grey_box_ensemble/nominal/seed0"}
 
 
 @pytest.mark.parametrize("text, message", [
@@ -165,7 +170,9 @@ planners = ["random", "cem"]
 horizons = [2, 4]
 base = { n_robots = 2, max_steps = 30 }
 """)
-    out = reproduce(tmp_path / "out", quick=True, config=cfg, show_progress=False,
+    assert not any(u.key.startswith(("planner_ceiling", "mbrl/grey_box"))
+                   for u in build_units(load_config(quick=True, path=cfg)))  # opt-in only
+    out = reproduce(tmp_path / "out", quick=True, beyond=True, config=cfg, show_progress=False,
                     only=["planner_ceiling", "mbrl/learning_curve/nominal",
                           "mbrl/grey_box/nominal"])
     ceiling = read_csv(out / "tables" / "planner_ceiling.csv")

@@ -14,6 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__)
     p.add_argument("--quick", action="store_true",
                    help="reduced sizes (few robots, short trials): a few minutes")
+    p.add_argument("--beyond", action="store_true",
+                   help="also the beyond-the-paper units: grey-box model with random "
+                        "shooting / CEM / MPPI / ensemble, planner ceilings (hours at full "
+                        "size)")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--config", help="TOML file overriding the packaged settings")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
@@ -35,10 +39,12 @@ def run(args: argparse.Namespace) -> int:
     from ionocraft.runtime.config import dumps_toml, to_dict
 
     if args.print_config:
-        print(dumps_toml(to_dict(load_config(args.quick, args.config))))
+        cfg = load_config(args.quick, args.config, beyond=args.beyond)
+        print(dumps_toml(to_dict(cfg)))
         return 0
-    out = reproduce(args.out, quick=args.quick, config=args.config, executor=args.executor,
-                    address=args.address, show_progress=not args.no_progress, only=args.only)
+    out = reproduce(args.out, quick=args.quick, beyond=args.beyond, config=args.config,
+                    executor=args.executor, address=args.address,
+                    show_progress=not args.no_progress, only=args.only)
     Console().print(f"report: [bold]{out / 'report.md'}[/] and {out / 'report.html'}; "
                     f"log: {out / 'run.log'}")
     return 0

@@ -153,6 +153,7 @@ class MBRLRunSpec:
     seeds: list[int] = field(default_factory=lambda: [0])
     references: list[str] | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
+    beyond: bool = False           # a beyond-the-paper run: built only when ``beyond = true``
 
     def __post_init__(self) -> None:
         if not self.name.replace("_", "").isalnum():
@@ -192,6 +193,8 @@ class MBRLSection:
 @dataclass(frozen=True)
 class ReproduceConfig:
     seed: int = 0
+    beyond: bool = False          # also run the beyond-the-paper units (planner ceilings, runs
+                                  # marked ``beyond = true``); ``ionocraft reproduce --beyond``
     controllability: ControllabilityConfig = field(default_factory=ControllabilityConfig)
     lie_table: LieTableConfig = field(default_factory=LieTableConfig)
     crash_claim: CrashClaimConfig = field(default_factory=CrashClaimConfig)
@@ -205,8 +208,10 @@ def default_config_text() -> str:
     return resources.files("ionocraft").joinpath("configs/reproduce.toml").read_text()
 
 
-def load_config(quick: bool = False, path: str | Path | None = None) -> ReproduceConfig:
-    """Packaged defaults, then ``[quick]`` if asked, then the user's file on top."""
+def load_config(quick: bool = False, path: str | Path | None = None,
+                beyond: bool = False) -> ReproduceConfig:
+    """Packaged defaults, then ``[quick]`` if asked, then the user's file on top;
+    ``beyond=True`` switches the beyond-the-paper units on (as ``beyond = true`` does)."""
     import tomllib
 
     data = tomllib.loads(default_config_text())
@@ -216,6 +221,8 @@ def load_config(quick: bool = False, path: str | Path | None = None) -> Reproduc
         data = deep_merge(data, user.get("quick", {}))
     data = deep_merge(data, user)
     data.pop("quick", None)
+    if beyond:
+        data["beyond"] = True
     return from_dict(ReproduceConfig, data)
 
 
@@ -244,7 +251,7 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                            "seed": cfg.seed, "variation": var, "noise_std": st.noise_std},
                           cost=st.robots / 50))
     pc = cfg.planner_ceiling
-    for cond in pc.conditions:
+    for cond in pc.conditions if cfg.beyond else []:
         c = pc.mbrl_config(cond, cfg.seed)
         cost = 0.5 + len(pc.planners) * sum(pc.horizons) * c["n_robots"] * c["max_steps"] / 2e5
         units.append(Unit(f"planner_ceiling/{cond}", f"{mod}:planner_ceiling_unit",
@@ -252,6 +259,8 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                           cost=cost))
     m = cfg.mbrl
     for run in m.runs:
+        if run.beyond and not cfg.beyond:
+            continue
         refs = m.references if run.references is None else run.references
         for cond in run.conditions:
             for seed in run.seeds:
@@ -264,18 +273,19 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
     return units
 
 
-def reproduce(out: str | Path = "results", *, quick: bool = False,
+def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool = False,
               config: str | Path | None = None, executor: str = "local",
               address: str | None = None, show_progress: bool = True,
               only: list[str] | None = None) -> Path:
     """Run (or resume) the reproduction into ``out`` and write tables, figures and report.
 
     ``only``: unit-key prefixes to run (e.g. ``["lie_table", "mbrl/mimic"]``).
+    ``beyond``: also the beyond-the-paper units (model and planner comparisons).
     """
     from ionocraft.report.reproduction import write_report
 
     out = Path(out)
-    cfg = load_config(quick, config)
+    cfg = load_config(quick, config, beyond=beyond)
     setup_logging(out)
     text = dumps_toml(to_dict(dataclasses.replace(cfg, quick={})))
     atomic_write_text(out / "config.toml", f"# quick = {str(quick).lower()}\n" + text)
