@@ -299,3 +299,25 @@ def test_planner_ceiling_rows_and_bad_input():
         planner_ceiling(cfg, ["gradient"], [3])
     with pytest.raises(ValueError, match="horizons"):
         planner_ceiling(cfg, ["random"], [0])
+
+
+def test_mimic_similarity_scores_every_robot_against_chance(tmp_path):
+    from ionocraft.control.lie_bracket import LieBracketController
+    from ionocraft.experiments.mbrl import _save_npz, mimic_similarity
+
+    cfg = MBRLConfig(condition="attitude", n_robots=3, n_trials=1, max_steps=30,
+                     planner=PlannerConfig("constrained", horizon=2, n_candidates=0),
+                     model=ModelConfig(hidden=8, layers=1), train=TrainConfig(epochs=1))
+    out = run_experiment(cfg, tmp_path / "mimic", references=[])
+    rows = mimic_similarity(out, starts=(0,), n_draws=200)
+    assert len(rows) == 1 and rows[0]["trial"] == 1 and rows[0]["robots"] >= 1
+    assert 0.25 < rows[0]["chance_mean"] < 0.5 and 0 <= rows[0]["match_mean"] <= 1
+    # a robot that flies the bracket itself scores 1; the others are unchanged
+    names = ["+pitch", "+roll", "-pitch", "-roll", "equil"]
+    fl = load_flights(out / "flights" / "trial_1.npz")
+    fl.steps[:] = 30
+    fl.choices[:, :25] = [names.index(p) for p in LieBracketController(eps_s=0.05).sequence(25)]
+    _save_npz(out / "flights" / "trial_1.npz", fl)
+    ideal = mimic_similarity(out, starts=(0,), n_draws=200)[0]
+    assert ideal["robots"] == 3 and ideal["match_mean"] == 1.0
+    assert ideal["above_chance_p95"] == 1.0 and ideal["neighbour_transitions"] == 1.0

@@ -322,3 +322,51 @@ def run_digest(records: Sequence[dict[str, Any]], min_data_s: float = 20.0) -> d
                            if trained else float("nan")),
         "medians": [med[t] for t in trials], "crash_rates": [crash[t] for t in trials],
     }
+
+
+def mimic_similarity(run_dir: str | Path, n_steps: int = 25, starts: Sequence[int] = (0, 500),
+                     lie_eps_s: float = 0.05,
+                     names: Sequence[str] = ("+pitch", "+roll", "-pitch", "-roll", "equil"),
+                     n_draws: int = 2000) -> list[dict[str, Any]]:
+    """How Lie-bracket-like a constrained-planner run's choices are, per MPC trial and window.
+
+    For every robot whose flight covers steps ``start .. start + n_steps``, the chosen
+    primitives are scored with :func:`primitive_similarity` against the Lie-bracket sequence
+    that holds each primitive ``lie_eps_s`` (paper: 0.05 s = 5 steps). Chance levels: the
+    match of uniformly random primitive sequences (:func:`similarity_null`) and, for the
+    transitions, 2/3 (two of the three other cycle primitives are neighbours).
+
+    Rows: trial, start, robots scored, mean / median match, fraction of robots above the
+    chance 95th percentile, mean neighbour-transition share, share of u_equil choices,
+    chance mean and 95th percentile.
+    """
+    from ionocraft.control.lie_bracket import LieBracketController
+
+    run_dir = Path(run_dir)
+    lie = LieBracketController(eps_s=lie_eps_s).sequence(n_steps)
+    null = similarity_null(lie, names, n_draws=n_draws)
+    rows = []
+    trials = sorted({int(r["trial"]) for r in read_csv(run_dir / "trials.csv")} - {0})
+    for t in trials:
+        fl = load_flights(run_dir / "flights" / f"trial_{t}.npz")
+        for start in starts:
+            match, trans, equil = [], [], []
+            for ch in fl.choices[:, start:start + n_steps]:
+                if len(ch) < n_steps or (ch < 0).any():
+                    continue
+                chosen = [names[i] for i in ch]
+                s = primitive_similarity(chosen, lie)
+                match.append(s["match"])
+                trans.append(s["transition"])
+                equil.append(np.mean([c == "equil" for c in chosen]))
+            if not match:
+                continue
+            rows.append({"trial": t, "start": int(start), "robots": len(match),
+                         "match_mean": float(np.mean(match)),
+                         "match_median": float(np.median(match)),
+                         "above_chance_p95": float(np.mean(np.array(match) > null["p95"])),
+                         "neighbour_transitions": float(np.nanmean(trans)),
+                         "equil_share": float(np.mean(equil)),
+                         "chance_mean": null["mean"], "chance_p95": null["p95"],
+                         "chance_transitions": 2 / 3})
+    return rows

@@ -129,6 +129,26 @@ def _mimic(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                             "s). Match: best fraction of equal steps over the 8 symmetries of "
                             "the cycle and shifts up to one hold; transitions: share of "
                             "switches to a neighbouring primitive of the cycle."))
+        from ionocraft.experiments.mbrl import mimic_similarity, write_csv
+
+        try:
+            sim = mimic_similarity(d)
+        except (FileNotFoundError, KeyError, ValueError) as exc:
+            doc.add(Paragraph(f"Could not score {k}: {exc}"))
+            continue
+        if sim:
+            write_csv(out / "tables" / f"mimic_similarity_{k.split('/')[2]}.csv", sim)
+            doc.add(Table(
+                ["trial", "steps", "robots", "match mean", "match median",
+                 "robots above chance p95", "neighbour transitions", "u_equil share"],
+                [[str(r["trial"]), f"{r['start']}-{r['start'] + 24}", str(r["robots"]),
+                  f"{r['match_mean']:.2f}", f"{r['match_median']:.2f}",
+                  f"{100 * r['above_chance_p95']:.0f} %", f"{r['neighbour_transitions']:.2f}",
+                  f"{r['equil_share']:.2f}"] for r in sim],
+                caption=f"Similarity of every robot's 25 chosen primitives to the Lie bracket. "
+                        f"Chance (uniformly random primitives): match {sim[0]['chance_mean']:.2f} "
+                        f"mean, {sim[0]['chance_p95']:.2f} 95th percentile; neighbour "
+                        f"transitions 0.67. The paper shows one flight and gives no number."))
 
 
 def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
