@@ -75,18 +75,18 @@ def _learning(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     ref_rows = []
     for k in keys:
         cond = k.split("/")[2]
-        for s in _summary_rows(res[k]["references"]):
-            if s["trial"] != 1 and not s["controller"].endswith("noise_free"):
-                continue
-            ref_rows.append([cond, s["controller"], _f(s["median"]), _f(s["max"]),
+        pooled = [{**r, "trial": 0} for r in res[k]["references"]]  # all flights together
+        for s in _summary_rows(pooled):
+            ref_rows.append([cond, s["controller"], str(s["n"]), _f(s["median"]), _f(s["max"]),
                              _f(s["published_median"]), f"{100 * s['crash_rate']:.0f} %"])
     if ref_rows:
-        doc.add(Table(["condition", "reference", "median (deg/s)", "max",
+        doc.add(Table(["condition", "reference", "flights", "median (deg/s)", "max",
                        "published metric median", "crashed"], ref_rows,
                       caption="Reference controllers under the same noise and robots: hover "
                               "(null baseline: what noise alone scores), random actions, the "
                               "open-loop Lie bracket (eps = 0.08 s), and the oracle MPC "
-                              "(the same planner on the true simulator: its ceiling)."))
+                              "(the same planner on the true simulator: its ceiling); all "
+                              "flights of each (one per robot and reference trial) pooled."))
     fig3 = plot_crash_rates(dirs, out / "figures" / "crash_rates.png")
     doc.add(Figure(fig3, "Crash fraction per trial."))
 
