@@ -200,3 +200,20 @@ def test_analyze_cli_json():
     assert out["bracket_fg_symbolic"] == ["cos(phi)/cos(theta)", "-sin(phi)",
                                           "cos(phi)*tan(theta)"]
     assert out["accessibility_rank_at_hover"] == 3
+
+
+def test_attitude_phase_reads_quarter_period_and_in_phase_motion():
+    from ionocraft.analysis.oscillation import attitude_phase
+
+    t = np.arange(1000) * 0.01
+    w = 2 * np.pi * 2.0
+    loop = attitude_phase(0.1 * np.sin(w * t), 0.1 * np.cos(w * t))
+    assert abs(loop["frequency_hz"] - 2.0) < 0.1 and abs(abs(loop["phase_deg"]) - 90) < 2
+    assert loop["coherence"] > 0.99
+    assert loop["loop_area_rad2"] == pytest.approx(-0.5 * 0.01 * w, rel=0.02)  # -a^2 w / 2
+    line = attitude_phase(0.1 * np.sin(w * t), 0.05 * np.sin(w * t))
+    assert abs(line["phase_deg"]) < 2 and abs(line["loop_area_rad2"]) < 1e-4
+    with pytest.raises(ValueError, match="finite"):
+        attitude_phase([0.0, np.nan] * 10, [0.0] * 20)
+    with pytest.raises(ValueError, match="equal length"):
+        attitude_phase([0.0] * 20, [0.0] * 19)

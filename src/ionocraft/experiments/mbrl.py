@@ -370,3 +370,28 @@ def mimic_similarity(run_dir: str | Path, n_steps: int = 25, starts: Sequence[in
                          "chance_mean": null["mean"], "chance_p95": null["p95"],
                          "chance_transitions": 2 / 3})
     return rows
+
+
+def flight_phases(run_dir: str | Path, trial: int | None = None,
+                  min_steps: int = 100) -> dict[str, Any]:
+    """Roll/pitch phase statistics (:func:`ionocraft.analysis.oscillation.attitude_phase`)
+    over the robots of one trial (default: the last) that flew >= ``min_steps`` steps."""
+    from ionocraft.analysis.oscillation import attitude_phase
+
+    run_dir = Path(run_dir)
+    if trial is None:
+        trial = max(int(r["trial"]) for r in read_csv(run_dir / "trials.csv"))
+    fl = load_flights(run_dir / "flights" / f"trial_{trial}.npz")
+    stats = [attitude_phase(fl.states[r, : int(fl.steps[r]) + 1, 4],
+                            fl.states[r, : int(fl.steps[r]) + 1, 5])
+             for r in range(len(fl.steps)) if int(fl.steps[r]) >= min_steps]
+    if not stats:
+        return {"trial": trial, "robots": 0}
+    ph = np.abs([s["phase_deg"] for s in stats])
+    return {"trial": trial, "robots": len(stats),
+            "abs_phase_median_deg": float(np.median(ph)),
+            "quarter_share": float(np.mean((ph > 45) & (ph < 135))),
+            "coherence_median": float(np.median([s["coherence"] for s in stats])),
+            "frequency_median_hz": float(np.median([s["frequency_hz"] for s in stats])),
+            "abs_loop_area_median": float(np.median(np.abs([s["loop_area_rad2"]
+                                                           for s in stats])))}

@@ -166,6 +166,30 @@ def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         doc.add(Paragraph(f"Could not draw: {exc}"))
         return
     doc.add(Figure(fig, f"Yaw, pitch and roll of the median robot of the last trial ({k})."))
+    from ionocraft.experiments.mbrl import flight_phases
+
+    rows = []
+    for key in keys:
+        try:
+            st = flight_phases(run_dir(out, key))
+        except (FileNotFoundError, ValueError) as exc:
+            doc.add(Paragraph(f"Could not measure the phase of {key}: {exc}"))
+            continue
+        if st.get("robots"):
+            rows.append([key.split("/")[2], str(st["trial"]), str(st["robots"]),
+                         f"{st['frequency_median_hz']:.2f}",
+                         f"{st['abs_phase_median_deg']:.0f}",
+                         f"{100 * st['quarter_share']:.0f} %", f"{st['coherence_median']:.2f}",
+                         f"{st['abs_loop_area_median']:.3f}"])
+    if rows:
+        doc.add(Table(["condition", "trial", "robots", "frequency (Hz)", "phase, abs (deg)",
+                       "phase within 45-135 deg", "coherence", "loop area, abs (rad^2/s)"], rows,
+                      caption="Pitch/roll phase of every robot's flight in the last trial "
+                              "(medians; cross-spectrum peak, Welch). The Lie bracket is a "
+                              "quarter period (90 deg) out of phase; 0 / 180 deg would be "
+                              "in-phase / anti-phase (no loop, no yaw). Loop area: mean signed "
+                              "area swept per second by (theta, phi), roughly the yaw rate "
+                              "in rad/s it makes (psi' = phi theta' to second order)."))
 
 
 def _run_config(out: Path, key: str) -> dict[str, Any]:
