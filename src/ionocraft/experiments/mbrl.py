@@ -13,7 +13,13 @@
     models/trial_K.*      the model flown in trial K (safetensors + JSON), if kept
 
 Files are rewritten after every trial, so a run that is stopped leaves complete tables of
-the trials it finished. Figures are drawn from these files (:mod:`ionocraft.report.mbrl_plots`).
+the trials it finished; ``resume=True`` (the CLI's default) continues such a run. Figures are
+drawn from these files (:mod:`ionocraft.report.mbrl_plots`).
+
+Analyses of written runs: :func:`run_digest` (one comparison line per run: last/best median,
+crash-free-from trial, crashes with >= 20 s of data), :func:`mimic_similarity` (constrained
+planner vs the Lie bracket, per trial, against chance), :func:`flight_phases` (roll/pitch
+phase and loop area of every robot's flight).
 """
 
 from __future__ import annotations
