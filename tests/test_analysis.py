@@ -210,7 +210,16 @@ def test_attitude_phase_reads_quarter_period_and_in_phase_motion():
     loop = attitude_phase(0.1 * np.sin(w * t), 0.1 * np.cos(w * t))
     assert abs(loop["frequency_hz"] - 2.0) < 0.1 and abs(abs(loop["phase_deg"]) - 90) < 2
     assert loop["coherence"] > 0.99
-    assert loop["loop_area_rad2"] == pytest.approx(-0.5 * 0.01 * w, rel=0.02)  # -a^2 w / 2
+    assert loop["phase_deg"] > 0  # phi leads theta: the direction of positive yaw
+    assert loop["loop_area_rad2"] == pytest.approx(0.5 * 0.01 * w, rel=0.02)  # a^2 w / 2
+    # psi' ~ phi theta' (omega_z = 0): the loop area is the yaw rate the loop makes
+    th, ph = 0.1 * np.sin(w * t), 0.1 * np.cos(w * t)
+    assert np.mean(ph * np.gradient(th, 0.01)) == pytest.approx(loop["loop_area_rad2"],
+                                                                rel=0.02)
+    rng = np.random.default_rng(0)  # unrelated random walks: low coherence, also when short
+    for n in (120, 400, 1000):
+        walk = rng.normal(size=(2, n)).cumsum(axis=1) * 0.01
+        assert attitude_phase(walk[0], walk[1])["coherence"] < 0.8
     line = attitude_phase(0.1 * np.sin(w * t), 0.05 * np.sin(w * t))
     assert abs(line["phase_deg"]) < 2 and abs(line["loop_area_rad2"]) < 1e-4
     with pytest.raises(ValueError, match="finite"):

@@ -228,6 +228,11 @@ def test_cli_resumes_an_interrupted_run_and_restart_starts_over(tmp_path):
     assert main([*args, "--trials", "1", "--restart", "--out", str(cut)]) == 0
     assert max(r["trial"] for r in read_csv(cut / "trials.csv")) == 1
     assert not (cut / "flights" / "trial_2.npz").exists()
+    other = tmp_path / "notarun"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    assert main([*args, "--trials", "1", "--restart", "--out", str(other)]) == 2
+    assert (other / "keep.txt").exists()  # --restart deletes only an MBRL run's files
 
 
 def test_transitions_reexported():
@@ -321,3 +326,50 @@ def test_mimic_similarity_scores_every_robot_against_chance(tmp_path):
     ideal = mimic_similarity(out, starts=(0,), n_draws=200)[0]
     assert ideal["robots"] == 3 and ideal["match_mean"] == 1.0
     assert ideal["above_chance_p95"] == 1.0 and ideal["neighbour_transitions"] == 1.0
+
+
+def test_run_comparison_keeps_every_run_of_every_condition(tmp_path):
+    from ionocraft.report.mbrl_plots import comparison_series, plot_run_comparison
+
+    runs, labels = {}, {}
+    for cond in ("nominal", "variation"):
+        for name, yaw in (("paper", 5.0), ("grey", 12.0)):
+            d = tmp_path / f"{name}_{cond}"
+            d.mkdir()
+            write_csv(d / "trials.csv", [
+                {"condition": cond, "trial": t, "robot": r, "yaw_rate_deg_s": yaw + t + r,
+                 "crashed": t == 1 and r == 0} for t in range(3) for r in range(3)])
+            runs[f"mbrl/{name}/{cond}"] = d
+            labels[f"mbrl/{name}/{cond}"] = name  # same label in both conditions
+    series = comparison_series(runs, labels)
+    assert sorted(series) == ["nominal", "variation"]
+    for cond in series:
+        assert [s[0] for s in series[cond]] == ["paper", "grey"]
+        label, t, med, crash = series[cond][1]
+        assert list(t) == [1, 2] and list(med) == [14.0, 15.0]  # trial 0 left out
+        assert list(crash) == [1 / 3, 0.0]
+    assert plot_run_comparison(runs, tmp_path / "cmp.png", labels=labels).stat().st_size > 0
+
+
+def test_flight_phases_scores_long_flights_only(tmp_path):
+    from ionocraft.experiments.mbrl import _save_npz, flight_phases
+    from ionocraft.mbrl import Flights
+
+    t = np.arange(1001) * 0.01
+    states = np.full((3, 1001, 12), np.nan)
+    states[:, :, :] = 0.0
+    for r, lag in enumerate((np.pi / 2, 0.0, 0.0)):  # robot 0 loops, robot 2 a line
+        states[r, :, 4] = 0.1 * np.sin(2 * np.pi * 1.5 * t)
+        states[r, :, 5] = 0.1 * np.sin(2 * np.pi * 1.5 * t + lag)
+    steps = np.array([1000, 150, 1000])  # robot 1 crashed early: not scored
+    fl = Flights(states, np.zeros((3, 1000, 4)), -np.ones((3, 1000), np.int64), steps,
+                 steps < 1000)
+    (tmp_path / "flights").mkdir()
+    _save_npz(tmp_path / "flights" / "trial_1.npz", fl)
+    write_csv(tmp_path / "trials.csv", [{"trial": k, "robot": 0} for k in (0, 1)])
+    st = flight_phases(tmp_path)
+    assert st["trial"] == 1 and st["robots"] == 2 and st["coherent"] == 2
+    assert st["quarter_share"] == 0.5  # one loop, one line (Welch bins are 0.4 Hz wide)
+    assert abs(st["frequency_median_hz"] - 1.5) <= 0.2
+    loop = 0.5 * 0.1**2 * 2 * np.pi * 1.5  # a^2 w / 2 for the loop, 0 for the line
+    assert st["abs_loop_area_median"] == pytest.approx(np.median([loop, 0.0]), rel=0.05)

@@ -193,5 +193,12 @@ def test_planner_ceiling_config_errors(tmp_path):
     with pytest.raises(ConfigError, match="planner_ceiling.planners: unknown"):
         load_config(path=p)
     p.write_text("[planner_ceiling]\nbase = { n_robots = 0 }\n")
-    with pytest.raises(ConfigError, match="planner_ceiling"):
+    with pytest.raises(ConfigError, match="planner_ceiling.*n_robots"):
         load_config(path=p)
+    for text, message in (("horizons = []", "horizons must be a non-empty list"),
+                          ("horizons = [5, 5]", "without repeats"),
+                          ("horizons = [0]", r"horizons must be integers >= 1, got \[0\]"),
+                          ("base = { planner = { horizon = 9 } }", "base.planner")):
+        p.write_text(f"[planner_ceiling]\n{text}\n")
+        with pytest.raises(ConfigError, match=message):
+            load_config(path=p)

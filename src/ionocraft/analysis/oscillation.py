@@ -7,12 +7,18 @@ estimate, with Welch's method (:func:`scipy.signal.csd`, Hann windows):
 
 * ``frequency_hz``: the frequency f* of the largest cross-spectral magnitude |P_theta,phi(f)|
   (above ``f_min_hz``);
-* ``phase_deg``: arg P_theta,phi(f*) in (-180, 180] -- +-90 deg is "out of phase by a quarter
-  period" (the bracket), 0 / 180 deg are in-phase / anti-phase (a line, no loop, no yaw);
-* ``coherence``: magnitude-squared coherence at f* (1: one clean shared oscillation; near 0:
-  unrelated noise, phase meaningless);
+* ``phase_deg``: arg P_theta,phi(f*) in (-180, 180], the phase by which phi leads theta --
+  +-90 deg is "out of phase by a quarter period" (the bracket; +90 deg goes with positive
+  yaw), 0 / 180 deg are in-phase / anti-phase (a line, no loop, no yaw). A uniformly random
+  phase falls within 45-135 deg (either sign) half the time;
+* ``coherence``: magnitude-squared coherence at f* (1: one clean shared oscillation). Welch
+  segments are at most a quarter of the record, so at least 7 half-overlapping segments are
+  averaged and unrelated noise reads about 0.2 or less, not 1 (a single segment always
+  gives 1);
 * ``loop_area_rad2``: mean signed area swept per second by (theta, phi),
-  0.5 * mean(theta dphi/dt - phi dtheta/dt), the quantity the bracket turns into yaw.
+  0.5 * mean(phi dtheta/dt - theta dphi/dt) (rad^2/s). To second order in the angles, with
+  omega_z = 0, psi' = (sin phi omega_y + cos phi omega_z) / cos theta ~ phi theta', whose mean
+  over a long record is this area: the loop area is the yaw rate (rad/s) the gait makes.
 """
 
 from __future__ import annotations
@@ -37,9 +43,9 @@ def attitude_phase(theta: ArrayLike, phi: ArrayLike, dt_s: float = 0.01,
         raise ValueError("theta and phi must be finite")
     if not dt_s > 0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
-    nper = min(len(th), max(8, int(round(segment_s / dt_s))))
-    if len(th) < 8:
-        raise ValueError(f"need at least 8 samples, got {len(th)}")
+    if len(th) < 32:
+        raise ValueError(f"need at least 32 samples, got {len(th)}")
+    nper = min(len(th) // 4, int(round(segment_s / dt_s)))
     fs = 1.0 / dt_s
     f, pxy = csd(th, ph, fs=fs, nperseg=nper, detrend="linear")
     _, coh = coherence(th, ph, fs=fs, nperseg=nper, detrend="linear")
@@ -50,4 +56,4 @@ def attitude_phase(theta: ArrayLike, phi: ArrayLike, dt_s: float = 0.01,
     dth, dph = np.gradient(th, dt_s), np.gradient(ph, dt_s)
     return {"frequency_hz": float(f[k]), "phase_deg": float(np.degrees(np.angle(pxy[k]))),
             "coherence": float(coh[k]),
-            "loop_area_rad2": float(0.5 * np.mean(th * dph - ph * dth))}
+            "loop_area_rad2": float(0.5 * np.mean(ph * dth - th * dph))}

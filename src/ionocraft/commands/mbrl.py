@@ -77,12 +77,25 @@ def _options(items: list[str]) -> dict[str, Any]:
 
 
 def _discard_run(out: Path) -> None:
-    """Remove the files a previous ``ionocraft mbrl`` run wrote into ``out`` (only those)."""
+    """Remove the files a previous ``ionocraft mbrl`` run wrote into ``out`` (only those).
+    Refuses a non-empty folder that does not hold an MBRL run (no ``config.json`` with an
+    ``mbrl`` entry), so ``--restart`` cannot delete anything else."""
     import shutil
 
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    try:
+        is_run = "mbrl" in json.loads((out / "config.json").read_text())
+    except (OSError, ValueError, TypeError):
+        is_run = False
+    if not is_run:
+        raise ValueError(f"--restart: {out} does not hold an ionocraft mbrl run (no "
+                         "config.json with an 'mbrl' entry); nothing deleted")
     for name in ("config.json", "run_info.json", "trials.csv", "references.csv",
                  "summary.csv"):
         (out / name).unlink(missing_ok=True)
+    for tmp in out.glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
     for name in ("flights", "models", "figures"):
         shutil.rmtree(out / name, ignore_errors=True)
 
@@ -146,9 +159,14 @@ def run(args: argparse.Namespace) -> int:
                           f"{s['model_data_s_median']:.1f}", f"{info['train_s']:.1f}")
         console.print(table)
 
+    from ionocraft.mbrl import REFERENCES
+
+    unknown = sorted(set(refs) - set(REFERENCES))
+    if unknown:  # checked before --restart deletes anything
+        raise ValueError(f"unknown reference(s) {unknown}; choose from {list(REFERENCES)}")
     if args.restart:
         _discard_run(out)
-    elif (out / "trials.csv").is_file():
+    elif (out / "config.json").is_file():
         console.print(f"resuming the run in {out} (--restart to start over)")
     run_experiment(config, out, references=refs, keep_models=args.keep_models,
                    progress=progress, resume=not args.restart)

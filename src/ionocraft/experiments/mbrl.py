@@ -154,7 +154,7 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
         prior = json.loads((out / "config.json").read_text())
         if prior != json.loads(json.dumps(full_config)):
             raise ValueError(f"{out} holds a run with a different configuration; use another "
-                             "folder or delete it")
+                             "folder, or start over (CLI: --restart; API: resume=False)")
         start, done_refs = _resume_state(config, out)
     _atomic_write(out / "config.json", json.dumps(full_config, indent=2, sort_keys=True))
     import torch
@@ -367,7 +367,8 @@ def mimic_similarity(run_dir: str | Path, n_steps: int = 25, starts: Sequence[in
                 equil.append(np.mean([c == "equil" for c in chosen]))
             if not match:
                 continue
-            rows.append({"trial": t, "start": int(start), "robots": len(match),
+            rows.append({"trial": t, "start": int(start), "n_steps": int(n_steps),
+                         "robots": len(match),
                          "match_mean": float(np.mean(match)),
                          "match_median": float(np.median(match)),
                          "above_chance_p95": float(np.mean(np.array(match) > null["p95"])),
@@ -378,26 +379,38 @@ def mimic_similarity(run_dir: str | Path, n_steps: int = 25, starts: Sequence[in
     return rows
 
 
-def flight_phases(run_dir: str | Path, trial: int | None = None,
-                  min_steps: int = 100) -> dict[str, Any]:
+def flight_phases(run_dir: str | Path, trial: int | None = None, min_steps: int = 400,
+                  min_coherence: float = 0.5) -> dict[str, Any]:
     """Roll/pitch phase statistics (:func:`ionocraft.analysis.oscillation.attitude_phase`)
-    over the robots of one trial (default: the last) that flew >= ``min_steps`` steps."""
+    over the robots of one MPC trial (default: the last) that flew >= ``min_steps`` steps.
+
+    Phases are summarised over the robots whose pitch and roll share an oscillation
+    (coherence >= ``min_coherence``); ``quarter_share`` is the fraction of those within
+    45-135 deg (chance for a random phase: 0.5). Loop areas and coherences over all scored
+    robots.
+    """
     from ionocraft.analysis.oscillation import attitude_phase
 
     run_dir = Path(run_dir)
     if trial is None:
         trial = max(int(r["trial"]) for r in read_csv(run_dir / "trials.csv"))
     fl = load_flights(run_dir / "flights" / f"trial_{trial}.npz")
-    stats = [attitude_phase(fl.states[r, : int(fl.steps[r]) + 1, 4],
-                            fl.states[r, : int(fl.steps[r]) + 1, 5])
-             for r in range(len(fl.steps)) if int(fl.steps[r]) >= min_steps]
+    stats = []
+    for r in range(len(fl.steps)):
+        x = fl.states[r, : int(fl.steps[r]) + 1]
+        if int(fl.steps[r]) >= min_steps and np.isfinite(x[:, 4:6]).all():
+            stats.append(attitude_phase(x[:, 4], x[:, 5]))
+    coherent = [s for s in stats if s["coherence"] >= min_coherence]
+    out: dict[str, Any] = {"trial": trial, "robots": len(stats), "coherent": len(coherent)}
     if not stats:
-        return {"trial": trial, "robots": 0}
-    ph = np.abs([s["phase_deg"] for s in stats])
-    return {"trial": trial, "robots": len(stats),
-            "abs_phase_median_deg": float(np.median(ph)),
-            "quarter_share": float(np.mean((ph > 45) & (ph < 135))),
-            "coherence_median": float(np.median([s["coherence"] for s in stats])),
-            "frequency_median_hz": float(np.median([s["frequency_hz"] for s in stats])),
-            "abs_loop_area_median": float(np.median(np.abs([s["loop_area_rad2"]
-                                                           for s in stats])))}
+        return out
+    ph = np.abs([s["phase_deg"] for s in coherent])
+    out.update({
+        "abs_phase_median_deg": float(np.median(ph)) if len(ph) else float("nan"),
+        "quarter_share": float(np.mean((ph > 45) & (ph < 135))) if len(ph) else float("nan"),
+        "coherence_median": float(np.median([s["coherence"] for s in stats])),
+        "frequency_median_hz": float(np.median([s["frequency_hz"] for s in stats])),
+        "loop_area_median": float(np.median([s["loop_area_rad2"] for s in stats])),
+        "abs_loop_area_median": float(np.median(np.abs([s["loop_area_rad2"] for s in stats]))),
+    })
+    return out

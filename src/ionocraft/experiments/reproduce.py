@@ -131,8 +131,17 @@ class PlannerCeilingConfig:
         if bad:
             raise ConfigError(f"planner_ceiling.planners: unknown {bad}; choose from "
                               f"{sorted(CEILING_PLANNERS)}")
+        for key, values in (("planners", self.planners), ("horizons", self.horizons),
+                            ("conditions", self.conditions)):
+            if not values or len(set(values)) != len(values):
+                raise ConfigError(f"planner_ceiling.{key} must be a non-empty list without "
+                                  f"repeats, got {values}")
         if any(h < 1 for h in self.horizons):
-            raise ConfigError("planner_ceiling.horizons must be integers >= 1")
+            raise ConfigError(f"planner_ceiling.horizons must be integers >= 1, got "
+                              f"{self.horizons}")
+        if "planner" in self.base:
+            raise ConfigError("planner_ceiling.base.planner: not allowed (the ceiling sets "
+                              "the planner itself; choose planners and horizons instead)")
         for cond in self.conditions:
             self.mbrl_config(cond, 0)
 

@@ -201,30 +201,43 @@ def plot_primitives(run_dir: str | Path, path: str | Path, trial: int | None = N
     return path
 
 
-def plot_run_comparison(runs: dict[str, str | Path], path: str | Path) -> Path:
-    """Median yaw rate per MPC trial for each labelled run folder, one panel per condition.
-
-    Filled markers: no robot crashed in that trial; open markers: some crashed.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def comparison_series(runs: dict[str, str | Path], labels: dict[str, str] | None = None) -> (
+    dict[str, list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]]
+):
+    """condition -> [(label, MPC trials, median yaw rate, crash fraction)] of each run."""
+    labels = labels or {}
     data: dict[str, list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]] = {}
-    for label, d in runs.items():
+    for key, d in runs.items():
         rows = [r for r in _read(Path(d) / "trials.csv") if int(r["trial"]) > 0]
         if not rows:
             continue
-        cond = str(rows[0]["condition"])
         t, vals = _per_trial(rows, "yaw_rate_deg_s")
         _, crash = _per_trial(rows, "crashed")
-        data.setdefault(cond, []).append((label, t, np.array([np.nanmedian(v) for v in vals]),
-                                          np.array([np.mean(c) for c in crash])))
+        data.setdefault(str(rows[0]["condition"]), []).append(
+            (labels.get(key, key), t, np.array([np.nanmedian(v) for v in vals]),
+             np.array([np.mean(c) for c in crash])))
+    return data
+
+
+def plot_run_comparison(runs: dict[str, str | Path], path: str | Path,
+                        labels: dict[str, str] | None = None) -> Path:
+    """Median yaw rate per MPC trial for each run folder (``runs``: key -> folder), one panel
+    per condition, a legend in each; ``labels``: key -> legend text (default: the key).
+    Runs with the same label share a colour across panels.
+
+    Filled markers: no robot crashed in that trial; open markers: some crashed.
+    """
+    labels = labels or {}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = comparison_series(runs, labels)
     conds = sorted(data) or ["(no runs)"]
     fig, axes = plt.subplots(1, len(conds), figsize=(5.5 * len(conds), 3.8), sharey=True,
                              constrained_layout=True, squeeze=False)
-    labels = list(runs)
+    names = list(dict.fromkeys(labels.get(k, k) for k in runs))
     for ax, cond in zip(axes[0], conds, strict=True):
         for label, t, med, crash in data.get(cond, []):
-            color = RUN_COLORS[labels.index(label) % len(RUN_COLORS)]
+            color = RUN_COLORS[names.index(label) % len(RUN_COLORS)]
             ax.plot(t, med, "-", color=color, lw=1.2, label=label)
             ok = crash == 0
             ax.plot(t[ok], med[ok], "o", color=color, ms=5)
@@ -234,8 +247,8 @@ def plot_run_comparison(runs: dict[str, str | Path], path: str | Path) -> Path:
         ax.set_title(cond)
         ax.set_xlabel("MPC trial (filled: no robot crashed)")
         ax.grid(alpha=0.3)
+        ax.legend(fontsize=6.5, frameon=False, loc="lower right")
     axes[0][0].set_ylabel("median yaw rate (deg/s)")
-    axes[0][-1].legend(fontsize=7, frameon=False, loc="lower right")
     fig.savefig(path, dpi=140)
     plt.close(fig)
     return path

@@ -141,7 +141,8 @@ def _mimic(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
             doc.add(Table(
                 ["trial", "steps", "robots", "match mean", "match median",
                  "robots above chance p95", "neighbour transitions", "u_equil share"],
-                [[str(r["trial"]), f"{r['start']}-{r['start'] + 24}", str(r["robots"]),
+                [[str(r["trial"]), f"{r['start']}-{r['start'] + r['n_steps'] - 1}",
+                  str(r["robots"]),
                   f"{r['match_mean']:.2f}", f"{r['match_median']:.2f}",
                   f"{100 * r['above_chance_p95']:.0f} %", f"{r['neighbour_transitions']:.2f}",
                   f"{r['equil_share']:.2f}"] for r in sim],
@@ -176,20 +177,26 @@ def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
             doc.add(Paragraph(f"Could not measure the phase of {key}: {exc}"))
             continue
         if st.get("robots"):
-            rows.append([key.split("/")[2], str(st["trial"]), str(st["robots"]),
-                         f"{st['frequency_median_hz']:.2f}",
-                         f"{st['abs_phase_median_deg']:.0f}",
-                         f"{100 * st['quarter_share']:.0f} %", f"{st['coherence_median']:.2f}",
+            rows.append([key.split("/")[2], str(st["trial"]),
+                         f"{st['robots']} ({st['coherent']})",
+                         f"{st['frequency_median_hz']:.2f}", _f(st["abs_phase_median_deg"]),
+                         "n/a" if math.isnan(st["quarter_share"])
+                         else f"{100 * st['quarter_share']:.0f} %",
+                         f"{st['coherence_median']:.2f}",
                          f"{st['abs_loop_area_median']:.3f}"])
     if rows:
-        doc.add(Table(["condition", "trial", "robots", "frequency (Hz)", "phase, abs (deg)",
-                       "phase within 45-135 deg", "coherence", "loop area, abs (rad^2/s)"], rows,
-                      caption="Pitch/roll phase of every robot's flight in the last trial "
-                              "(medians; cross-spectrum peak, Welch). The Lie bracket is a "
-                              "quarter period (90 deg) out of phase; 0 / 180 deg would be "
-                              "in-phase / anti-phase (no loop, no yaw). Loop area: mean signed "
-                              "area swept per second by (theta, phi), roughly the yaw rate "
-                              "in rad/s it makes (psi' = phi theta' to second order)."))
+        doc.add(Table(["condition", "trial", "robots (coherent)", "frequency (Hz)",
+                       "phase, abs (deg)", "phase within 45-135 deg", "coherence",
+                       "loop area, abs (rad^2/s)"], rows,
+                      caption="Pitch/roll phase of the robots that flew >= 4 s in the last "
+                              "trial (medians; cross-spectrum peak, Welch). Phases over the "
+                              "coherent robots (coherence >= 0.5; unrelated noise reads "
+                              "<= 0.2). The Lie bracket is a quarter period (90 deg) out of "
+                              "phase; 0 / 180 deg would be in-phase / anti-phase (no loop, no "
+                              "yaw); a random phase is within 45-135 deg half the time. Loop "
+                              "area: mean signed area swept per second by (theta, phi); to "
+                              "second order it is the yaw rate in rad/s that the loop makes "
+                              "(psi' ~ phi theta')."))
 
 
 def _run_config(out: Path, key: str) -> dict[str, Any]:
@@ -201,6 +208,19 @@ def _run_config(out: Path, key: str) -> dict[str, Any]:
         return {}
 
 
+def _is_beyond(out: Path, key: str) -> bool:
+    """Whether unit ``key`` is one of the configuration's beyond-the-paper runs."""
+    import tomllib
+
+    try:
+        cfg = tomllib.loads((out / "config.toml").read_text())
+    except (OSError, ValueError):
+        return False
+    name = key.split("/")[1]
+    return any(r.get("name") == name and r.get("beyond", False)
+               for r in cfg.get("mbrl", {}).get("runs", []))
+
+
 def _describe(cfg: dict[str, Any]) -> tuple[str, str]:
     """(model, planner) in words, from a run's config.json."""
     m, p = cfg.get("model", {}), cfg.get("planner", {})
@@ -209,7 +229,7 @@ def _describe(cfg: dict[str, Any]) -> tuple[str, str]:
         model += f", ensemble {m['ensemble']} ({m.get('propagation', 'mean')})"
     name = p.get("name", "?")
     n = p.get("n_candidates", "?")
-    iters = p.get("options", {}).get("iterations")
+    iters = p.get("options", {}).get("iterations", {"cem": 5, "mppi": 1}.get(name))
     planner = f"{name} N={n}" + (f" x {iters}" if iters else "") + f", H={p.get('horizon')}"
     return model, planner
 
@@ -219,12 +239,12 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.mbrl_plots import plot_planner_ceiling, plot_run_comparison
 
     doc.add(Heading("Beyond the paper: models and planners"))
-    keys = [k for k in sorted(res) if k.startswith("mbrl/")
+    keys = [k for k in sorted(res) if k.startswith("mbrl/") and _run_config(out, k)
             and _run_config(out, k).get("planner", {}).get("name") != "constrained"]
     ceiling = [r for k in sorted(res) if k.startswith("planner_ceiling/")
                for r in res[k]["rows"]]
-    if not keys and not ceiling:
-        doc.add(Paragraph("*Not run.*"))
+    if not ceiling and not any(_is_beyond(out, k) for k in keys):
+        doc.add(Paragraph("*Not run (`ionocraft reproduce --beyond`).*"))
         return
     doc.add(Paragraph(
         f"The aim: on the honest yaw-rate metric, with no crash, a median at the last trial "
@@ -232,10 +252,12 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         "Black box: the paper's model (all 12 state changes learned). Grey box: the model "
         "learns the change of the body rates and velocities; the Euler-angle change is "
         "integrated from the predicted body rates with the kinematic map W^-1 (known "
-        "physics, no fitted parameter). 'crash-free from' is the first trial after which no "
-        "robot of the run crashed again (how many trials it takes to learn to stay up)."))
+        "physics, no fitted parameter). 'crash-free from' is the first trial of the run's "
+        "crash-free tail: no robot crashed in that trial or any later one (how many trials "
+        "it takes to learn to stay up)."))
     rows, csv_rows = [], []
     runs_for_plot: dict[str, Path] = {}
+    labels: dict[str, str] = {}
     for k in keys:
         cfg = _run_config(out, k)
         d = run_digest(res[k]["trials"])
@@ -258,10 +280,12 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                              float(np.median(oracle)) if oracle else float("nan")),
                          **{kk: v for kk, v in d.items() if kk not in ("medians",
                                                                         "crash_rates")}})
-        runs_for_plot[f"{name}: {model}, {planner}"] = run_dir(out, k)
+        runs_for_plot[k] = run_dir(out, k)
+        labels[k] = f"{name}: {model}, {planner}"
     if rows:
         write_csv(out / "tables" / "mbrl_comparison.csv", csv_rows)
-        fig = plot_run_comparison(runs_for_plot, out / "figures" / "mbrl_comparison.png")
+        fig = plot_run_comparison(runs_for_plot, out / "figures" / "mbrl_comparison.png",
+                                  labels=labels)
         doc.add(Figure(fig, "Median yaw rate per MPC trial for every MBRL run (filled marker: "
                             "no robot crashed in that trial)."))
         doc.add(Table(["run", "condition", "model", "planner", "reward", "last-trial median",
