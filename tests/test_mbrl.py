@@ -224,6 +224,8 @@ def test_cli_resumes_an_interrupted_run_and_restart_starts_over(tmp_path):
                            for r in read_csv(path)])
 
     assert numbers(cut / "trials.csv") == numbers(full / "trials.csv")
+    assert main(["mbrl", "--replot", str(full), str(cut)]) == 0  # compare two runs
+    assert (full / "figures" / "mbrl_comparison.png").is_file()
     assert main([*args, "--trials", "3", "--out", str(cut)]) == 2  # different configuration
     assert main([*args, "--trials", "1", "--restart", "--out", str(cut)]) == 0
     assert max(r["trial"] for r in read_csv(cut / "trials.csv")) == 1

@@ -7,7 +7,8 @@ Example (the paper's learning curve, one condition)::
 
 Writes trials.csv, references.csv, summary.csv, config.json, flights/ and models/ into
 ``--out`` (see :mod:`ionocraft.experiments.mbrl`) and draws the figures from those files.
-``--replot DIR [DIR ...]`` redraws figures from finished runs without running anything.
+``--replot DIR [DIR ...]`` redraws figures from finished runs without running anything, and
+with several folders also compares them (a table and ``figures/mbrl_comparison.png``).
 An interrupted run continues where it stopped when the same command is given again (the
 folder's config.json must match; ``--restart`` discards what the folder holds instead).
 """
@@ -76,6 +77,32 @@ def _options(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def _print_digests(console: Any, dirs: list[Path]) -> None:
+    """One line per run folder: last / best median, crashes, crash-free-from trial."""
+    from rich.table import Table
+
+    from ionocraft.experiments.mbrl import read_csv, run_digest
+
+    table = Table(title="runs (MPC trials; yaw rate deg/s)", show_edge=False)
+    for col in ("run", "trials", "last median", "best median (trial)", "max",
+                "last crashed", "crash-free from", "crashed, >= 20 s data"):
+        table.add_column(col, justify="right")
+    for d in dirs:
+        if not (d / "trials.csv").is_file():
+            table.add_row(d.name, "no trials.csv", *[""] * 6)
+            continue
+        g = run_digest(read_csv(d / "trials.csv"))
+        if not g.get("trials"):
+            table.add_row(d.name, "0", *[""] * 6)
+            continue
+        table.add_row(d.name, str(g["trials"]), f"{g['final_median']:.1f}",
+                      f"{g['best_median']:.1f} ({g['best_trial']})", f"{g['max']:.1f}",
+                      f"{g['final_crash_rate']:.0%}",
+                      "never" if g["crash_free_from"] is None else str(g["crash_free_from"]),
+                      "n/a" if g["trained_flights"] == 0 else f"{g['trained_crash_rate']:.0%}")
+    console.print(table)
+
+
 def _discard_run(out: Path) -> None:
     """Remove the files a previous ``ionocraft mbrl`` run wrote into ``out`` (only those).
     Refuses a non-empty folder that does not hold an MBRL run (no ``config.json`` with an
@@ -128,7 +155,14 @@ def run(args: argparse.Namespace) -> int:
 
     console = Console()
     if args.replot:
-        figs = plot_run([Path(d) for d in args.replot], Path(args.replot[0]) / "figures")
+        dirs = [Path(d) for d in args.replot]
+        figs = plot_run(dirs, dirs[0] / "figures")
+        if len(dirs) > 1:
+            from ionocraft.report.mbrl_plots import plot_run_comparison
+
+            figs.append(plot_run_comparison({d.name: d for d in dirs},
+                                            dirs[0] / "figures" / "mbrl_comparison.png"))
+        _print_digests(console, dirs)
         for f in figs:
             console.print(f"figure: {f}")
         return 0
