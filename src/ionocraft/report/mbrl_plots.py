@@ -279,6 +279,8 @@ def plot_planner_ceiling(rows: Sequence[dict[str, Any]], path: str | Path) -> Pa
         ax.set_xscale("log")
         hs = sorted({int(r["horizon"]) for r in rows}) or [1]
         ax.set_xticks(hs, [str(x) for x in hs])
+        ax.minorticks_off()
+        ax.set_xlim(min(hs) / 1.3, max(hs) * 1.3)
         ax.set_xlabel("horizon H (10 ms steps)")
         ax.set_title(f"oracle MPC, {cond}")
         ax.grid(alpha=0.3)
