@@ -138,6 +138,10 @@ def test_mbrl_unit_resumes_mid_run_after_sigkill(tmp_path):
     assert _unit_results(cut) == _unit_results(ref)
     second = log.read_text().rsplit("reproduce: 1 units", 1)[1]
     assert "trial 2/2" in second and "trial 1/2" not in second  # trials 0, 1 not re-run
+    # a paper run without --beyond: the beyond section says how to get it, shows no table
+    report = (cut / "report.md").read_text()
+    beyond = report.split("## Beyond the paper", 1)[1]
+    assert "Not run (`ionocraft reproduce --beyond`)" in beyond and "| run |" not in beyond
 
 
 def test_ray_executor_gives_identical_results(tmp_path):
