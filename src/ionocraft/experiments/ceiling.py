@@ -22,8 +22,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 CEILING_PLANNERS: dict[str, tuple[int, dict[str, Any]]] = {
     "random": (500, {}),
     "cem": (100, {"iterations": 5}),
@@ -47,30 +45,23 @@ def planner_ceiling(base: Any, planners: Sequence[str] = ("random", "cem", "mppi
         (deg/s), published-metric median, crash rate, mean flight time (s), controller
         time per step and robot (ms).
     """
-    from ionocraft.mbrl import PlannerConfig, run_reference
+    from ionocraft.mbrl import PlannerConfig, run_reference, summarize
 
     unknown = sorted(set(planners) - set(CEILING_PLANNERS))
     if unknown:
         raise ValueError(f"unknown planner(s) {unknown}; choose from {sorted(CEILING_PLANNERS)}")
     if not horizons or any(int(h) < 1 for h in horizons):
         raise ValueError(f"horizons must be a non-empty list of integers >= 1, got {horizons}")
+    keys = ("n", "median", "p35", "p65", "p95", "max", "published_median", "crash_rate",
+            "mean_flight_time_s")
     rows = []
     for name in planners:
         n, opts = CEILING_PLANNERS[name]
         for h in horizons:
             cfg = base.with_(planner=PlannerConfig(name, int(h), n, dict(opts)))
             recs, _ = run_reference("oracle", cfg, [1])
-            y = np.array([r["yaw_rate_deg_s"] for r in recs])
-            pub = np.array([r["published_metric_deg_s"] for r in recs])
-            rows.append({
-                "condition": base.condition, "planner": name, "horizon": int(h),
-                "n_candidates": n, "iterations": int(opts.get("iterations", 1)),
-                "n": len(recs), "median": float(np.median(y)),
-                "p35": float(np.percentile(y, 35)), "p65": float(np.percentile(y, 65)),
-                "p95": float(np.percentile(y, 95)), "max": float(y.max()),
-                "published_median": float(np.median(pub)),
-                "crash_rate": float(np.mean([r["crashed"] for r in recs])),
-                "mean_flight_time_s": float(np.mean([r["flight_time_s"] for r in recs])),
-                "plan_ms": float(recs[0]["plan_ms"]),
-            })
+            (stats,) = summarize(recs)  # one controller, one trial
+            rows.append({"condition": base.condition, "planner": name, "horizon": int(h),
+                         "n_candidates": n, "iterations": int(opts.get("iterations", 1)),
+                         **{k: stats[k] for k in keys}, "plan_ms": float(recs[0]["plan_ms"])})
     return rows

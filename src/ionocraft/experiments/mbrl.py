@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ionocraft.control.lie_bracket import PRIMITIVE_NAMES
 from ionocraft.mbrl import (
     REFERENCES,
     Flights,
@@ -332,7 +333,7 @@ def run_digest(records: Sequence[dict[str, Any]], min_data_s: float = 20.0) -> d
 
 def mimic_similarity(run_dir: str | Path, n_steps: int = 25, starts: Sequence[int] = (0, 500),
                      lie_eps_s: float = 0.05,
-                     names: Sequence[str] = ("+pitch", "+roll", "-pitch", "-roll", "equil"),
+                     names: Sequence[str] = PRIMITIVE_NAMES,
                      n_draws: int = 2000) -> list[dict[str, Any]]:
     """How Lie-bracket-like a constrained-planner run's choices are, per MPC trial and window.
 

@@ -115,6 +115,17 @@ class StabilisedConfig:
             raise ConfigError("stabilised.noise_std must be >= 0")
 
 
+def _mbrl_dict(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """``data`` validated as an :class:`ionocraft.mbrl.MBRLConfig`, as a plain dict; errors
+    become ConfigError prefixed with ``where``."""
+    from ionocraft.mbrl import MBRLConfig
+
+    try:
+        return MBRLConfig.from_dict(data).to_dict()
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
 @dataclass(frozen=True)
 class PlannerCeilingConfig:
     """Oracle MPC (planning on the true simulator) for each planner x horizon."""
@@ -146,13 +157,8 @@ class PlannerCeilingConfig:
             self.mbrl_config(cond, 0)
 
     def mbrl_config(self, condition: str, seed: int) -> dict[str, Any]:
-        from ionocraft.mbrl import MBRLConfig
-
-        try:
-            return MBRLConfig.from_dict(deep_merge(self.base, {"condition": condition,
-                                                               "seed": seed})).to_dict()
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"planner_ceiling ({condition}): {exc}") from None
+        return _mbrl_dict(deep_merge(self.base, {"condition": condition, "seed": seed}),
+                          f"planner_ceiling ({condition})")
 
 
 @dataclass(frozen=True)
@@ -189,14 +195,9 @@ class MBRLSection:
                     self.mbrl_config(r, cond, seed)  # validates every key and value
 
     def mbrl_config(self, run: MBRLRunSpec, condition: str, seed: int) -> dict[str, Any]:
-        from ionocraft.mbrl import MBRLConfig
-
         merged = deep_merge(deep_merge(self.base, run.overrides),
                             {"condition": condition, "seed": seed})
-        try:
-            return MBRLConfig.from_dict(merged).to_dict()
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"mbrl.runs[{run.name}] ({condition}, seed {seed}): {exc}") from None
+        return _mbrl_dict(merged, f"mbrl.runs[{run.name}] ({condition}, seed {seed})")
 
 
 @dataclass(frozen=True)

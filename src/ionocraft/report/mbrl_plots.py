@@ -24,6 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ionocraft.control.lie_bracket import PRIMITIVE_NAMES  # noqa: E402
 from ionocraft.report.plots import COLORS, plot_euler_angles  # noqa: E402
 
 PAPER_LIE_BRACKET_DEG_S = 13.2
@@ -164,7 +165,7 @@ def plot_euler_response(run_dir: str | Path, path: str | Path, trial: int | None
 
 def plot_primitives(run_dir: str | Path, path: str | Path, trial: int | None = None,
                     robot: int | None = None, n_steps: int = 25,
-                    names: Sequence[str] = ("+pitch", "+roll", "-pitch", "-roll", "equil"),
+                    names: Sequence[str] = PRIMITIVE_NAMES,
                     lie_eps_s: float = 0.05, start: int = 0) -> Path:
     """Chosen primitive per step (``n_steps`` from step ``start``; the paper shows the first
     25) beside the Lie-bracket sequence that holds each primitive ``lie_eps_s`` (paper:

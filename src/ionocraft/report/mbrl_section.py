@@ -208,17 +208,15 @@ def _run_config(out: Path, key: str) -> dict[str, Any]:
         return {}
 
 
-def _is_beyond(out: Path, key: str) -> bool:
-    """Whether unit ``key`` is one of the configuration's beyond-the-paper runs."""
+def _beyond_run_names(out: Path) -> set[str]:
+    """Names of the configuration's beyond-the-paper MBRL runs (from ``config.toml``)."""
     import tomllib
 
     try:
         cfg = tomllib.loads((out / "config.toml").read_text())
     except (OSError, ValueError):
-        return False
-    name = key.split("/")[1]
-    return any(r.get("name") == name and r.get("beyond", False)
-               for r in cfg.get("mbrl", {}).get("runs", []))
+        return set()
+    return {r.get("name") for r in cfg.get("mbrl", {}).get("runs", []) if r.get("beyond")}
 
 
 def _describe(cfg: dict[str, Any]) -> tuple[str, str]:
@@ -239,11 +237,13 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.mbrl_plots import plot_planner_ceiling, plot_run_comparison
 
     doc.add(Heading("Beyond the paper: models and planners"))
-    keys = [k for k in sorted(res) if k.startswith("mbrl/") and _run_config(out, k)
-            and _run_config(out, k).get("planner", {}).get("name") != "constrained"]
+    configs = {k: _run_config(out, k) for k in sorted(res) if k.startswith("mbrl/")}
+    keys = [k for k, c in configs.items()
+            if c and c.get("planner", {}).get("name") != "constrained"]
     ceiling = [r for k in sorted(res) if k.startswith("planner_ceiling/")
                for r in res[k]["rows"]]
-    if not ceiling and not any(_is_beyond(out, k) for k in keys):
+    beyond = _beyond_run_names(out)
+    if not ceiling and not any(k.split("/")[1] in beyond for k in keys):
         doc.add(Paragraph("*Not run (`ionocraft reproduce --beyond`).*"))
         return
     doc.add(Paragraph(
@@ -259,7 +259,7 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     runs_for_plot: dict[str, Path] = {}
     labels: dict[str, str] = {}
     for k in keys:
-        cfg = _run_config(out, k)
+        cfg = configs[k]
         d = run_digest(res[k]["trials"])
         if not d.get("trials"):
             continue
