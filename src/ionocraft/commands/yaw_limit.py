@@ -1,0 +1,110 @@
+"""``ionocraft yaw-limit``: the highest yaw rate the robot sustains inside an attitude window.
+
+For each window L (deg) and collective mode, periodic force patterns are optimised with
+exact gradients of the simulator's own physics (SLSQP on a torch rollout), then flown for
+10 s from rest in ``BatchSimulator``: every rate printed is |psi_end - psi_0| / T of that
+flight. ``--enforce substep`` holds the window at every 1 ms substep, ``control`` only at
+the 10 ms control steps (the ``physical`` preset overshoots a lot in between). "predicted"
+is the small-angle scaling law C(gamma) L^1.5 alpha^0.5; "ZOH" the small-angle optimum at the
+preset's control rate. See ``docs/yaw_limit.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from ionocraft.analysis.yaw_limit import (
+    COLLECTIVES,
+    DEFAULT_WINDOWS_DEG,
+    ENFORCE_MODES,
+    FORCE_RANGES,
+    yaw_limit_rows,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("yaw-limit", help="highest sustainable yaw rate inside an attitude "
+                       "window (trajectory optimisation, verified in BatchSimulator)",
+                       description=__doc__)
+    p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
+    p.add_argument("--window", type=float, nargs="+", default=list(DEFAULT_WINDOWS_DEG),
+                   metavar="DEG", help="attitude windows L in degrees (default: 10 20 30 45)")
+    p.add_argument("--collective", nargs="+", choices=COLLECTIVES, default=list(COLLECTIVES),
+                   help="collective thrust: free, or mean held at m g (default: both)")
+    p.add_argument("--enforce", nargs="+", choices=ENFORCE_MODES, default=["substep"],
+                   help="where the window holds: every substep (default) or control step")
+    p.add_argument("--periods", type=int, nargs="+", metavar="P",
+                   help="even periods in control steps to search (default: around the "
+                        "small-angle optimum, extended while the best is at an edge)")
+    p.add_argument("--starts", type=int, default=2,
+                   help="optimiser starts at the best period (default 2)")
+    p.add_argument("--maxiter", type=int, default=60, help="SLSQP iterations (default 60)")
+    p.add_argument("--force-range", choices=FORCE_RANGES, default="planner",
+                   help="thruster range: the preset's planner range (default) or 0..F_max")
+    p.add_argument("--noise-flights", type=int, default=0, metavar="N",
+                   help="also fly the pattern N times under the preset's noise with PD "
+                        "tracking (crash rate, yaw kept, noise-only null)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print JSON only (with the patterns)")
+    p.set_defaults(func=run)
+
+
+def _where(row: dict) -> str:
+    if row["respected_substep"]:
+        return "substep"
+    if row["respected_control"]:
+        return "control only"
+    return "NO"
+
+
+def run(args: argparse.Namespace) -> int:
+    for w in args.window:
+        if not 0 < w < 90:
+            raise ValueError(f"--window must be in (0, 90) degrees, got {w}")
+    t0 = time.perf_counter()
+    rows = yaw_limit_rows(args.preset, tuple(args.window), tuple(args.collective), args.seed,
+                          enforce=tuple(args.enforce), noise_flights=args.noise_flights,
+                          periods=args.periods, starts=args.starts, maxiter=args.maxiter,
+                          force_range=args.force_range)
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps({"preset": args.preset, "seed": args.seed, "wall_s": wall,
+                          "rows": rows}, indent=2))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console(markup=False, highlight=False)
+    t = Table(title=f"yaw limit, {args.preset} preset (verified 10 s flights from rest, "
+                    f"noise 0; deg/s)")
+    for name in ("L deg", "collective", "enforced", "period", "|theta|, |phi| max deg",
+                 "phase deg", "yaw deg/s", "orbit", "predicted", "ZOH", "window held at",
+                 "dz m", "wall s"):
+        t.add_column(name)
+    noisy = args.noise_flights > 0
+    if noisy:
+        for name in ("crash", "yaw kept deg/s", "null deg/s"):
+            t.add_column(name)
+    for r in rows:
+        cells = [f"{r['window_deg']:g}", r["collective"], r["enforce"],
+                 f"{r['period_steps']} ({r['period_s']:.2f} s)",
+                 f"{r['theta_amp_deg']:.1f}, {r['phi_amp_deg']:.1f}", f"{r['phase_deg']:+.0f}",
+                 f"{r['yaw_rate_deg_s']:.1f}", f"{r['orbit_yaw_rate_deg_s']:.1f}",
+                 f"{r['predicted_deg_s']:.1f}", f"{r['predicted_zoh_deg_s']:.1f}",
+                 _where(r), f"{r['altitude_change_m']:+.1f}", f"{r['wall_s']:.0f}"]
+        if noisy:
+            rb = r["robustness"]
+            cells += [f"{rb['tracked']['crash_rate']:.0%}",
+                      f"{rb['tracked']['yaw_deg_s_survivors']:.1f}",
+                      f"{rb['null']['yaw_deg_s_all']:.1f}"]
+        t.add_row(*cells)
+    con.print(t)
+    for r in rows:
+        for note in r["notes"]:
+            print(f"note (L={r['window_deg']:g}, {r['collective']}, {r['enforce']}): {note}",
+                  file=sys.stderr)
+    con.print(f"total wall time {wall:.0f} s")
+    return 0
