@@ -313,3 +313,59 @@ def test_paper_20deg_limit_beats_the_stabilised_bracket():
     assert r.claimed_respected and r.respected_control
     assert r.yaw_rate_deg_s > 35.0  # the stabilised bracket: 15 deg/s within 24 deg
     assert r.yaw_rate_deg_s == pytest.approx(r.predicted_deg_s, rel=0.1)
+
+
+# --------------------------------------------------------------- reproduce unit and report
+def test_reproduce_units_and_config_errors(tmp_path):
+    from ionocraft.experiments.reproduce import build_units, load_config
+    from ionocraft.runtime.config import ConfigError
+
+    keys = [u.key for u in build_units(load_config()) if u.key.startswith("yaw_limit/")]
+    # paper: window at substeps; physical: substeps and control steps; 2 collectives, 4 L
+    assert len(keys) == 8 + 16 and "yaw_limit/physical/hover/control/L45" in keys
+    assert "yaw_limit/paper/free/control/L10" not in keys
+    quick = [u.key for u in build_units(load_config(quick=True))
+             if u.key.startswith("yaw_limit/")]
+    assert quick == ["yaw_limit/paper/free/substep/L10"]
+    for text, match in (("[yaw_limit]\nwindows_deg = [95]\n", "windows_deg"),
+                        ("[yaw_limit]\ncollectives = ['climb']\n", "climb"),
+                        ("[yaw_limit]\npresets = ['moon']\n", "moon"),
+                        ("[yaw_limit]\nstarts = 0\n", "starts")):
+        p = tmp_path / "c.toml"
+        p.write_text(text)
+        with pytest.raises(ConfigError, match=match):
+            load_config(path=p)
+
+
+def test_limit_interpolation_follows_the_law():
+    from ionocraft.report.yaw_limit_section import limit_at
+
+    rows = [{"preset": "paper", "collective": "free", "enforce": "substep", "window_deg": w,
+             "yaw_rate_deg_s": 2.0 * w ** 1.5} for w in (10.0, 20.0, 45.0)]
+    for w in (5.0, 10.0, 14.0, 30.0, 60.0):
+        assert limit_at(rows, "paper", "free", w) == pytest.approx(2.0 * w ** 1.5, rel=1e-12)
+    assert limit_at(rows, "physical", "free", 10.0) is None
+    assert limit_at(rows, "paper", "hover", 10.0) is None
+
+
+def test_report_section_from_a_unit_row(small_paper, tmp_path):
+    from ionocraft.report.document import Document, Figure, Table
+    from ionocraft.report.yaw_limit_section import yaw_limit_section
+
+    row = small_paper.row() | {"pattern": small_paper.pattern.to_dict(),
+                               "loop": {"theta_deg": [0.0, 3.0, 0.0, -3.0],
+                                        "phi_deg": [3.0, 0.0, -3.0, 0.0]}}
+    stab = {"preset": "paper", "variation": False, "noise_std": 0.0,
+            "rows": [{"eps_s": 0.12, "crash_fraction": 0.0,
+                      "yaw_rate_deg_s": {"median": 1.0}, "max_attitude_deg": {"median": 3.0}}]}
+    doc = Document("t")
+    yaw_limit_section(doc, {"yaw_limit/paper/free/substep/L3": row,
+                            "stabilised/paper/nominal": stab}, tmp_path)
+    tables = [b for b in doc.blocks if isinstance(b, Table)]
+    assert f"**{small_paper.yaw_rate_deg_s:.1f}**" in tables[0].rows[0]
+    # the stabilised bracket at the limit's own window: 1.0 / limit
+    frac = tables[1].rows[0]
+    assert frac[0].startswith("stabilised bracket") and frac[7] == (
+        f"{100 * 1.0 / small_paper.yaw_rate_deg_s:.0f} %")
+    assert all(b.path.exists() for b in doc.blocks if isinstance(b, Figure))
+    assert (tmp_path / "tables" / "yaw_limit.csv").read_text().count("\n") == 2

@@ -128,6 +128,38 @@ class StabilisedConfig:
             raise ConfigError("stabilised.noise_std must be >= 0")
 
 
+@dataclass(frozen=True)
+class YawLimitConfig:
+    """The yaw limit (:mod:`ionocraft.analysis.yaw_limit`): one unit per preset x window x
+    collective x enforce mode; ``control_presets`` are also optimised with the window held
+    only at control steps (the ``physical`` preset overshoots a lot between them)."""
+
+    presets: list[str] = field(default_factory=lambda: ["paper", "physical"])
+    windows_deg: list[float] = field(default_factory=lambda: [10.0, 20.0, 30.0, 45.0])
+    collectives: list[str] = field(default_factory=lambda: ["free", "hover"])
+    control_presets: list[str] = field(default_factory=lambda: ["physical"])
+    starts: int = 2
+    maxiter: int = 60
+    noise_flights: int = 20
+
+    def __post_init__(self) -> None:
+        from ionocraft.analysis.yaw_limit import COLLECTIVES
+
+        _check_presets(self.presets, "yaw_limit.presets")
+        _check_presets(self.control_presets, "yaw_limit.control_presets")
+        if any(not 0 < w < 90 for w in self.windows_deg):
+            raise ConfigError(f"yaw_limit.windows_deg must be in (0, 90) degrees, got "
+                              f"{self.windows_deg}")
+        bad = sorted(set(self.collectives) - set(COLLECTIVES))
+        if bad:
+            raise ConfigError(f"yaw_limit.collectives: unknown {bad}; choose from "
+                              f"{list(COLLECTIVES)}")
+        _check_positive(self.starts, "yaw_limit.starts")
+        _check_positive(self.maxiter, "yaw_limit.maxiter")
+        if self.noise_flights < 0:
+            raise ConfigError(f"yaw_limit.noise_flights must be >= 0, got {self.noise_flights}")
+
+
 def _mbrl_dict(data: dict[str, Any], where: str) -> dict[str, Any]:
     """``data`` validated as an :class:`ionocraft.mbrl.MBRLConfig`, as a plain dict; errors
     become ConfigError prefixed with ``where``."""
@@ -257,6 +289,7 @@ class ReproduceConfig:
     lie_table: LieTableConfig = field(default_factory=LieTableConfig)
     crash_claim: CrashClaimConfig = field(default_factory=CrashClaimConfig)
     stabilised: StabilisedConfig = field(default_factory=StabilisedConfig)
+    yaw_limit: YawLimitConfig = field(default_factory=YawLimitConfig)
     mbrl: MBRLSection = field(default_factory=MBRLSection)
     planner_ceiling: PlannerCeilingConfig = field(default_factory=PlannerCeilingConfig)
     quick: dict[str, Any] = field(default_factory=dict)
@@ -310,6 +343,19 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                           {"preset": st.preset, "eps_s": st.eps_s, "robots": st.robots,
                            "seed": cfg.seed, "variation": var, "noise_std": st.noise_std},
                           cost=st.robots / 50))
+    yl = cfg.yaw_limit
+    for preset in yl.presets:
+        modes = ["substep"] + (["control"] if preset in yl.control_presets else [])
+        for enforce in modes:
+            for collective in yl.collectives:
+                for w in yl.windows_deg:
+                    units.append(Unit(
+                        f"yaw_limit/{preset}/{collective}/{enforce}/L{w:g}",
+                        f"{mod}:yaw_limit_unit",
+                        {"preset": preset, "window_deg": float(w), "collective": collective,
+                         "enforce": enforce, "starts": yl.starts, "maxiter": yl.maxiter,
+                         "noise_flights": yl.noise_flights, "seed": cfg.seed},
+                        cost=0.5 + yl.starts * yl.maxiter / 60 * (1 + w / 30)))
     pc = cfg.planner_ceiling
     for cond in pc.conditions if cfg.beyond else []:
         c = pc.mbrl_config(cond, cfg.seed)

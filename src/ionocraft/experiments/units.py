@@ -53,6 +53,31 @@ def stabilised_unit(preset: str, eps_s: list[float], robots: int, seed: int, var
     return {"preset": preset, "variation": variation, "noise_std": noise_std, "rows": rows}
 
 
+def yaw_limit_unit(preset: str, window_deg: float, collective: str, enforce: str, starts: int,
+                   maxiter: int, noise_flights: int, seed: int, workdir: Path) -> dict[str, Any]:
+    """The yaw limit of one window: the verified optimal pattern and its loop.
+
+    Returns :meth:`ionocraft.analysis.yaw_limit.YawLimitResult.row` (wall time left out), the
+    pattern's forces, and ``loop``: theta, phi (deg) at every substep of the last period of
+    the verified flight, for the report's (theta, phi) figure.
+    """
+    import numpy as np
+
+    from ionocraft.analysis.yaw_limit import fly, yaw_limit
+
+    r = yaw_limit(preset, window_deg, collective, enforce=enforce, starts=starts,
+                  maxiter=maxiter, noise_flights=noise_flights, seed=seed)
+    row = r.row()
+    row.pop("wall_s")
+    row["pattern"] = r.pattern.to_dict()
+    params = get_preset(preset)
+    n = r.pattern.startup_steps + 3 * r.pattern.period_steps
+    sub = fly(params, r.pattern.schedule(n))["sub"][-r.pattern.period_steps * params.substeps:]
+    row["loop"] = {"theta_deg": np.degrees(sub[:, 0]).round(6).tolist(),
+                   "phi_deg": np.degrees(sub[:, 1]).round(6).tolist()}
+    return row
+
+
 TIMING_FIELDS = ("plan_ms", "train_s")
 """Wall-clock fields of the MBRL records: kept in the run folder's CSVs, left out of unit
 results so that those depend only on the configuration (local == Ray == resumed)."""

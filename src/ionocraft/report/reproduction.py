@@ -258,6 +258,12 @@ def _stabilised(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> Non
                           "the bracket."))
 
 
+def _yaw_limit(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    from ionocraft.report.yaw_limit_section import yaw_limit_section
+
+    yaw_limit_section(doc, res, out)
+
+
 def _mbrl(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.mbrl_section import mbrl_sections
 
@@ -282,7 +288,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = No
           "beside them. Settings: `config.toml`. Presets: `paper` reproduces the published "
           "implementation (lever arm applied twice, forward Euler, initial attitude "
           "U(+-pi/16), planner forces 0-0.75 mN); `physical` is the SI-consistent model."))
-    for section in (_controllability, _lie_table, _crash_claim, _stabilised, _mbrl):
+    for section in (_controllability, _lie_table, _crash_claim, _stabilised, _mbrl, _yaw_limit):
         section(doc, res, out)
     md = out / "report.md"
     atomic_write_text(md, doc.to_markdown(relative_to=out))

@@ -1,0 +1,265 @@
+"""Report section: the yaw limit, and every controller we measured as a fraction of it.
+
+Reads the ``yaw_limit/<preset>/<collective>/<enforce>/L<deg>`` units
+(:func:`ionocraft.experiments.units.yaw_limit_unit`) and, where present, the stabilised
+bracket and MBRL units. Writes ``tables/yaw_limit.csv``, ``tables/yaw_limit_fractions.csv``,
+``figures/yaw_limit.png`` (limit against window, with the small-angle law) and
+``figures/yaw_limit_loops.png`` (the optimal loops in the (theta, phi) plane).
+
+Fractions. A controller that flew with at most |theta|, |phi| <= L_used (the largest over
+its flights' median) is compared with the limit *of that window*, interpolated in log-log
+between the measured windows (the limit grows as L^1.5, eq. (4) of
+``docs/yaw_limit.md``); below the smallest or above the largest window it is extrapolated
+with the L^1.5 law from the nearest one. All rates are |psi_end - psi_0| / T; for MBRL
+flights T is the full flight length (10 s) also for a robot that crashed, which keeps the
+yaw it made before the crash.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
+from ionocraft.report.plots import plt
+
+PREFIX = "yaw_limit/"
+
+
+def _rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = [r for k, r in res.items() if k.startswith(PREFIX)]
+    order = {"paper": 0, "physical": 1, "free": 0, "hover": 1, "substep": 0, "control": 1}
+    return sorted(rows, key=lambda r: (order.get(r["preset"], 9), order[r["enforce"]],
+                                       order[r["collective"]], r["window_deg"]))
+
+
+def limit_at(rows: list[dict[str, Any]], preset: str, collective: str, window_deg: float,
+             enforce: str = "substep") -> float | None:
+    """The verified limit (deg/s) at ``window_deg``: log-log interpolation between the
+    measured windows, the L^1.5 law beyond them; None without a measured row."""
+    pts = sorted((r["window_deg"], r["yaw_rate_deg_s"]) for r in rows
+                 if r["preset"] == preset and r["collective"] == collective
+                 and r["enforce"] == enforce and r["yaw_rate_deg_s"] > 0)
+    if not pts or not window_deg > 0:
+        return None
+    ws, ys = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    x = math.log(window_deg)
+    if x <= ws[0]:
+        return float(math.exp(ys[0] + 1.5 * (x - ws[0])))
+    if x >= ws[-1]:
+        return float(math.exp(ys[-1] + 1.5 * (x - ws[-1])))
+    return float(math.exp(np.interp(x, ws, ys)))
+
+
+def _limit_table(doc: Document, rows: list[dict[str, Any]], out: Path) -> None:
+    from ionocraft.report.reproduction import _write_csv
+
+    flat = []
+    for preset in dict.fromkeys(r["preset"] for r in rows):
+        body = []
+        for r in (r for r in rows if r["preset"] == preset):
+            rb = r.get("robustness") or {}
+            tr, nu = rb.get("tracked", {}), rb.get("null", {})
+            held = ("substep" if r["respected_substep"] else
+                    "control only" if r["respected_control"] else "NO")
+            body.append([f"{r['window_deg']:g}", r["collective"], r["enforce"],
+                         f"{r['period_steps']} ({r['period_s']:.2f} s)",
+                         f"{r['theta_amp_deg']:.1f} / {r['phi_amp_deg']:.1f}",
+                         f"{r['phase_deg']:+.0f}", f"**{r['yaw_rate_deg_s']:.1f}**",
+                         f"{r['orbit_yaw_rate_deg_s']:.1f}", f"{r['predicted_deg_s']:.1f}",
+                         f"{r['predicted_zoh_deg_s']:.1f}", held,
+                         f"{r['max_attitude_substep_deg']:.1f}",
+                         f"{r['altitude_change_m']:+.0f}",
+                         f"{100 * tr['crash_rate']:.0f} %" if tr else "-",
+                         f"{tr['yaw_deg_s_survivors']:.1f}" if tr else "-",
+                         f"{nu['yaw_deg_s_all']:.1f}" if nu else "-"])
+            flat.append({k: v for k, v in r.items()
+                         if k not in ("pattern", "loop", "robustness", "notes",
+                                      "rates_by_period_deg_s", "periods_searched")}
+                        | {"tracked_crash_rate": tr.get("crash_rate"),
+                           "tracked_yaw_deg_s": tr.get("yaw_deg_s_survivors"),
+                           "null_yaw_deg_s": nu.get("yaw_deg_s_all"),
+                           "noise_flights": rb.get("n_flights", 0)})
+        n_noise = next(((r.get("robustness") or {}).get("n_flights") for r in rows
+                        if r["preset"] == preset and r.get("robustness")), 0)
+        doc.add(Table(
+            ["L (deg)", "collective", "window at", "period", "max |theta| / |phi| (deg)",
+             "phase (deg)", "yaw (deg/s)", "orbit", "law (4)", "ZOH QP", "held at",
+             "max substep (deg)", "dz (m)", "crashed, noise", "yaw kept", "null"], body,
+            caption=f"Preset `{preset}`, nominal robot, forces in the planner range, from "
+                    "rest. yaw: |psi_end - psi_0| / 10 s of the verified BatchSimulator "
+                    "flight (start-up plus the period repeated, noise 0); orbit: yaw per "
+                    "period / period; law (4): C(gamma) L^1.5 alpha^0.5 (small angles, "
+                    "continuous time); ZOH QP: the small-angle optimum at the control rate. "
+                    f"Noise columns: {n_noise} flights under the preset's state noise with "
+                    "PD tracking of the pattern (yaw kept: mean over survivors), and the "
+                    "noise-only null (the same loop holding level)."))
+    _write_csv(out / "tables" / "yaw_limit.csv", flat)
+
+
+def _plot_limits(rows: list[dict[str, Any]], path: Path) -> Path:
+    presets = list(dict.fromkeys(r["preset"] for r in rows))
+    fig, axes = plt.subplots(1, len(presets), figsize=(4.6 * len(presets), 3.6),
+                             constrained_layout=True, squeeze=False)
+    for ax, preset in zip(axes[0], presets, strict=True):
+        for i, (coll, enf) in enumerate(sorted({(r["collective"], r["enforce"]) for r in rows
+                                                if r["preset"] == preset})):
+            sel = [r for r in rows if (r["preset"], r["collective"], r["enforce"])
+                   == (preset, coll, enf)]
+            w = [r["window_deg"] for r in sel]
+            color = f"C{i}"
+            ax.plot(w, [r["yaw_rate_deg_s"] for r in sel], "o-", color=color,
+                    label=f"{coll} collective, window at {enf}s")
+            ax.plot(w, [r["predicted_deg_s"] for r in sel], "--", color=color, alpha=0.6,
+                    lw=1, label=f"law (4), {coll}")
+        ax.set(xscale="log", yscale="log", xlabel="window L (deg)",
+               ylabel="verified yaw rate (deg/s)", title=f"{preset} preset")
+        ws = sorted({r["window_deg"] for r in rows})
+        ax.set_xticks(ws, [f"{x:g}" for x in ws])
+        ax.minorticks_off()
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, frameon=False, loc="upper left")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _plot_loops(rows: list[dict[str, Any]], path: Path) -> Path:
+    keys = list(dict.fromkeys((r["preset"], r["collective"]) for r in rows
+                              if r["enforce"] == "substep" and r.get("loop")))
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.4 * len(keys), 3.5),
+                             constrained_layout=True, squeeze=False)
+    for ax, (preset, coll) in zip(axes[0], keys, strict=True):
+        sel = [r for r in rows if (r["preset"], r["collective"], r["enforce"])
+               == (preset, coll, "substep") and r.get("loop")]
+        for i, r in enumerate(sel):
+            th, ph = np.asarray(r["loop"]["theta_deg"]), np.asarray(r["loop"]["phi_deg"])
+            ax.plot(np.append(th, th[0]), np.append(ph, ph[0]), color=f"C{i}", lw=1.2,
+                    label=f"L = {r['window_deg']:g}: {r['yaw_rate_deg_s']:.0f} deg/s")
+            big = r["window_deg"]
+            ax.plot([-big, big, big, -big, -big], [-big, -big, big, big, -big], ":",
+                    color=f"C{i}", lw=0.7)
+        ax.set(xlabel="pitch theta (deg)", ylabel="roll phi (deg)", aspect="equal",
+               title=f"{preset}, {coll} collective")
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=6, frameon=False, loc="center")
+        ax.grid(alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The measured controllers as (name, condition, median yaw, crash rate, window used)."""
+    out: list[dict[str, Any]] = []
+    for k, r in sorted(res.items()):
+        if k.startswith("stabilised/") and r.get("noise_std", 0) == 0:
+            cond = "variation" if r["variation"] else "nominal"
+            best = max(r["rows"], key=lambda x: x["yaw_rate_deg_s"]["median"])
+            out.append({"controller": f"stabilised bracket, best eps = {best['eps_s']:g} s",
+                        "preset": r["preset"], "condition": cond, "noise": "none",
+                        "yaw_deg_s": best["yaw_rate_deg_s"]["median"],
+                        "crash_rate": best["crash_fraction"],
+                        "window_deg": best["max_attitude_deg"]["median"]})
+        elif k.startswith("mbrl/learning_curve/"):
+            trials = r.get("trials", [])
+            cfg_preset = "paper"
+            last = max((int(t["trial"]) for t in trials), default=-1)
+            # a crashed robot keeps the yaw it made before the crash, over the full T
+            t_full = max((float(t["flight_time_s"]) for t in trials + r.get("references", [])),
+                         default=0.0)
+            for name, sel in (
+                    ("oracle MPC (true model)", [t for t in r.get("references", [])
+                                                 if t["controller"] == "oracle"]),
+                    (f"learned MBRL, trial {last}", [t for t in trials
+                                                     if int(t["trial"]) == last])):
+                if not sel:
+                    continue
+                out.append({"controller": name, "preset": cfg_preset,
+                            "condition": str(sel[0]["condition"]),
+                            "seed": int(sel[0]["seed"]), "noise": "preset's",
+                            "yaw_deg_s": float(np.median([abs(float(t["psi_end_deg"]))
+                                                          / t_full for t in sel])),
+                            "crash_rate": float(np.mean([str(t["crashed"]).lower()
+                                                         in ("true", "1") for t in sel])),
+                            "window_deg": float(np.median(
+                                [max(float(t["max_abs_theta_deg"]),
+                                     float(t["max_abs_phi_deg"])) for t in sel]))})
+    return out
+
+
+def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[str, Any]],
+               out: Path) -> None:
+    from ionocraft.report.reproduction import _write_csv
+
+    ctl = _controller_rows(res)
+    if not ctl:
+        return
+    body, flat = [], []
+    for c in ctl:
+        lim_used = limit_at(rows, c["preset"], "free", c["window_deg"])
+        lim_45 = limit_at(rows, c["preset"], "free", 45.0)
+        if lim_used is None:
+            continue
+        frac_used = c["yaw_deg_s"] / lim_used
+        frac_45 = c["yaw_deg_s"] / lim_45 if lim_45 else float("nan")
+        flat.append(c | {"limit_at_window_deg_s": lim_used, "fraction_at_window": frac_used,
+                         "limit_45_deg_s": lim_45, "fraction_of_45": frac_45})
+        body.append([c["controller"], c["condition"] + (f", seed {c['seed']}"
+                                                        if "seed" in c else ""),
+                     c["noise"], f"{c['yaw_deg_s']:.1f}", f"{100 * c['crash_rate']:.0f} %",
+                     f"{c['window_deg']:.1f}", f"{lim_used:.1f}", f"{100 * frac_used:.0f} %",
+                     f"{100 * frac_45:.1f} %"])
+    if not body:
+        return
+    _write_csv(out / "tables" / "yaw_limit_fractions.csv", flat)
+    doc.add(Table(["controller", "condition", "noise", "median yaw (deg/s)", "crashed",
+                   "median window used (deg)", "limit there (deg/s)", "fraction",
+                   "fraction of the 45 deg limit"], body,
+                  caption="Every controller measured in this run against the limit (free "
+                          "collective, window at substeps, preset `paper`). Window used: "
+                          "the median over robots of max(|theta|, |phi|) over the flight; "
+                          "the limit there is interpolated between the measured windows "
+                          "(L^1.5 law beyond them). 45 deg is the crash threshold. MBRL yaw: "
+                          "|psi_end - psi_0| / T with T the full flight length, so a "
+                          "robot that crashed keeps only the yaw it made before the crash. "
+                          "The limit is noise-free from rest; the MBRL flights fly under "
+                          "the preset's noise (see the null rows of the MBRL section)."))
+
+
+def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    doc.add(Heading("The yaw limit: how fast this robot can yaw"))
+    rows = _rows(res)
+    if not rows:
+        doc.add(Paragraph("*Not run.*"))
+        return
+    doc.add(Paragraph(
+        "The highest yaw rate the robot sustains from rest over 10 s with |theta|, |phi| <= L, "
+        "its thrusters in the planner's force range and zero-order hold at the control rate: "
+        "periodic force patterns optimised on the simulator's own physics (SLSQP with exact "
+        "gradients of a torch rollout, multiple shooting, several periods and starts), then "
+        "flown in BatchSimulator; every number is that flight's |psi_end - psi_0| / T. "
+        "`free`: collective thrust free (the robot climbs, dz); `hover`: the mean thrust over "
+        "every period held at m g. Method and theory: `docs/yaw_limit.md` of the project."))
+    _limit_table(doc, rows, out)
+    notes = [f"L = {r['window_deg']:g} ({r['preset']}, {r['collective']}, {r['enforce']}): "
+             + "; ".join(r["notes"]) for r in rows if r.get("notes")]
+    if notes:
+        doc.add(Paragraph("Optimiser notes: " + " | ".join(notes)))
+    doc.add(Figure(_plot_limits(rows, out / "figures" / "yaw_limit.png"),
+                   "Verified limit against the window (points) and the small-angle law (4) "
+                   "(dashed), log-log: the limit grows as L^1.5."))
+    if any(r.get("loop") for r in rows):
+        doc.add(Figure(_plot_loops(rows, out / "figures" / "yaw_limit_loops.png"),
+                       "One period of each optimal loop in the (theta, phi) plane, at every "
+                       "1 ms substep; dotted squares: the windows. Yaw per period is the "
+                       "loop's (sec-weighted) enclosed area."))
+    _fractions(doc, rows, res, out)
+
+
+__all__ = ["limit_at", "yaw_limit_section"]
