@@ -50,7 +50,14 @@ from ionocraft.models import (
     train_dynamics,
 )
 from ionocraft.params import N_ACTIONS, N_STATES, PHI, THETA, IonocraftParams, get_preset
-from ionocraft.planners import CEM, MPPI, ConstrainedShooting, RandomShooting, TrueDynamics
+from ionocraft.planners import (
+    CEM,
+    MPPI,
+    ConstrainedShooting,
+    PatternShooting,
+    RandomShooting,
+    TrueDynamics,
+)
 from ionocraft.rewards import angle_jumps, get_reward
 from ionocraft.robots import RobotBatch, initial_states
 from ionocraft.rollout import Rollout, rollout
@@ -65,10 +72,11 @@ CONDITIONS: dict[str, tuple[bool, bool]] = {
 }
 """condition -> (inertia variation, random initial roll/pitch)."""
 
-PLANNER_NAMES = ("random", "constrained", "cem", "mppi")
-DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500}
+PLANNER_NAMES = ("random", "constrained", "cem", "mppi", "pattern")
+DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500, "pattern": 0}
 """Candidates per iteration when a :class:`PlannerConfig` names none (CEM: 5 iterations x
-100, about random shooting's 500 per step); Python, config files and the CLI all use these."""
+100, about random shooting's 500 per step; pattern: 0, its P phases x scales); Python, config
+files and the CLI all use these."""
 # purposes of the seed streams
 _ROBOT, _INIT, _NOISE, _ACT, _MODEL = range(5)
 
@@ -78,8 +86,11 @@ _ROBOT, _INIT, _NOISE, _ACT, _MODEL = range(5)
 class PlannerConfig:
     """Planner choice and its settings.
 
-    name: ``random`` | ``constrained`` | ``cem`` | ``mppi``. horizon: H. n_candidates: N per
-    iteration (for ``constrained``, 0 = all P^H sequences; None = the planner's default,
+    name: ``random`` | ``constrained`` | ``cem`` | ``mppi`` | ``pattern`` (the yaw-limit
+    pattern at every phase and amplitude, :mod:`ionocraft.planners.pattern`; options
+    ``window_deg``, ``collective``, ``scales``). horizon: H. n_candidates: N per
+    iteration (for ``constrained``, 0 = all P^H sequences; ``pattern``: 0, always; None = the
+    planner's default,
     :data:`DEFAULT_CANDIDATES`). options: extra keyword arguments of
     the planner class (e.g. ``iterations``, ``n_elites``, ``temperature``). primitives: name in
     ``ionocraft.control.lie_bracket.PRIMITIVE_SETS`` (``constrained`` only). force_range_N:
@@ -103,13 +114,13 @@ class PlannerConfig:
               "force_N": 1e3}
     """Upper bounds: a guard against typos (``MBRLConfig.check_runnable`` estimates memory)."""
     SET_BY_MBRL = ("self", "model", "reward", "horizon", "n_candidates", "low", "high", "rng",
-                   "device", "primitives")
+                   "device", "primitives", "pattern", "preset")
     """Planner arguments that :func:`make_planner` fills in (not options)."""
 
     @staticmethod
     def planner_class(name: str) -> type:
         return {"random": RandomShooting, "constrained": ConstrainedShooting, "cem": CEM,
-                "mppi": MPPI}[name]
+                "mppi": MPPI, "pattern": PatternShooting}[name]
 
     @classmethod
     def option_defaults(cls, name: str) -> dict[str, Any]:
@@ -132,8 +143,12 @@ class PlannerConfig:
         check_fields(self, "planner")
         check_number("planner.horizon", self.horizon, 1, self.LIMITS["horizon"], integer=True)
         check_number("planner.n_candidates", self.n_candidates,
-                     0 if self.name == "constrained" else 1, self.LIMITS["n_candidates"],
+                     0 if self.name in ("constrained", "pattern") else 1,
+                     self.LIMITS["n_candidates"],
                      integer=True)
+        if self.name == "pattern" and self.n_candidates:
+            raise ConfigError("planner.n_candidates: the pattern planner's candidates are its "
+                              "pattern's phases x scales; leave n_candidates at 0")
         allowed = self.option_defaults(self.name)
         unknown = sorted(set(self.options) - set(allowed))
         if unknown:
@@ -314,10 +329,12 @@ class MBRLConfig:
                 raise NotImplementedError
 
         lo, hi = self.force_range_N
+        # the pattern planner is checked on a stand-in pattern (its own takes an optimisation)
+        size = ({"pattern": np.full((2, 4), lo)} if pc.name == "pattern"
+                else {"n_candidates": pc.n_candidates})
         try:
-            pc.planner_class(pc.name)(_StandIn(), self.reward, horizon=pc.horizon,
-                                      n_candidates=pc.n_candidates, low=lo, high=hi, rng=0,
-                                      device="cpu", **pc.options)
+            pc.planner_class(pc.name)(_StandIn(), self.reward, horizon=pc.horizon, low=lo,
+                                      high=hi, rng=0, device="cpu", **size, **pc.options)
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"planner.options ({pc.name}): {exc}") from None
 
@@ -621,6 +638,9 @@ def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Gene
     if pc.name == "constrained":
         return ConstrainedShooting(model, config.reward, primitives=primitive_set(pc.primitives),
                                    n_candidates=pc.n_candidates or None, **common, **opts)
+    if pc.name == "pattern":
+        return PatternShooting(model, config.reward, preset=config.preset, low=lo, high=hi,
+                               **common, **opts)
     cls = CEM if pc.name == "cem" else MPPI
     return cls(model, config.reward, n_candidates=pc.n_candidates, low=lo, high=hi, **common,
                **opts)

@@ -8,12 +8,21 @@ reward (...). They run unchanged on NumPy arrays and torch tensors.
 * ``sliding`` (the paper's text): r = |psi| inside the window, -(theta^2 + phi^2) outside
 * ``naive``: r = psi^2 - lambda (theta^2 + phi^2)
 * ``yaw``: r = |psi|
+* ``progress`` (the yaw-limit studies): r = psi (signed: positive yaw is commanded) inside
+  the window, psi - P (1 + (max(|theta|, |phi|) - eta) / eta) outside, P = 10 rad: a barrier
+  that any step outside the window pays more than any yaw a horizon can gain. Summed over a
+  planning horizon, sum_t psi_t = H psi_0 + sum_t (H - t + 1) (psi_t - psi_(t-1)): the same
+  for every candidate but for the (early-weighted) yaw gained.
+
+A window reward takes its window as ``NAME@DEG`` (``"progress@20"``: eta = 20 deg; ``"sliding_sq"``
+alone: the default 10 deg).
 
 Termination (crash): |theta| > 45 deg or |phi| > 45 deg.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -58,23 +67,54 @@ def naive_reward(x: Any, u: Any = None, lam: float = DEFAULT_LAMBDA) -> Any:
     return psi * psi - lam * (theta * theta + phi * phi)
 
 
+PROGRESS_PENALTY = 10.0
+"""rad: what a step outside the window costs at least in the ``progress`` reward."""
+
+
+def progress_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD) -> Any:
+    """psi inside |phi|, |theta| < eta; psi - P (1 + (max(|theta|, |phi|) - eta) / eta)
+    outside (P = :data:`PROGRESS_PENALTY`): signed yaw progress with the window as a barrier."""
+    psi, theta, phi = x[..., PSI], x[..., THETA], x[..., PHI]
+    big = _where(abs(theta) > abs(phi), abs(theta), abs(phi))
+    inside = big < eta_rad
+    return _where(inside, psi, psi - PROGRESS_PENALTY * (1.0 + (big - eta_rad) / eta_rad))
+
+
 def yaw_reward(x: Any, u: Any = None) -> Any:
     """|psi|."""
     return abs(x[..., PSI])
 
 
 REWARDS: dict[str, Reward] = {"sliding_sq": sliding_sq_reward, "sliding": sliding_mode_reward,
-                              "naive": naive_reward, "yaw": yaw_reward}
+                              "naive": naive_reward, "yaw": yaw_reward,
+                              "progress": progress_reward}
+WINDOW_REWARDS = ("sliding_sq", "sliding", "progress")
+"""Rewards with an attitude window eta, set by ``NAME@DEG``."""
 
 
 def get_reward(reward: str | Reward) -> Reward:
-    """A reward function by name (a key of :data:`REWARDS`) or the callable itself."""
+    """A reward function by name (a key of :data:`REWARDS`, or ``NAME@DEG`` for a window
+    reward of :data:`WINDOW_REWARDS` with window DEG degrees) or the callable itself."""
     if callable(reward):
         return reward
+    if not isinstance(reward, str):
+        raise ValueError(f"reward must be a name or a callable, got {reward!r}")
+    name, at, arg = reward.partition("@")
+    if name not in REWARDS:
+        raise ValueError(f"unknown reward {reward!r}; choose from {sorted(REWARDS)} (window "
+                         f"rewards {list(WINDOW_REWARDS)} also as NAME@DEG)")
+    if not at:
+        return REWARDS[name]
+    if name not in WINDOW_REWARDS:
+        raise ValueError(f"reward {name!r} has no attitude window: NAME@DEG works for "
+                         f"{list(WINDOW_REWARDS)}")
     try:
-        return REWARDS[reward]
-    except KeyError:
-        raise ValueError(f"unknown reward {reward!r}; choose from {sorted(REWARDS)}") from None
+        deg = float(arg)
+    except ValueError:
+        deg = math.nan
+    if not (math.isfinite(deg) and 0 < deg < 90):
+        raise ValueError(f"reward {reward!r}: the window must be degrees in (0, 90), got {arg!r}")
+    return functools.partial(REWARDS[name], eta_rad=math.radians(deg))
 
 
 def angle_jumps(states: Any, limit_rad: float) -> Any:

@@ -34,13 +34,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=10, help="MPC trials after trial 0 (default 10)")
     p.add_argument("--steps", type=int, default=1000, help="control steps per trial (1000)")
     p.add_argument("--planner", default="random", choices=["random", "constrained", "cem",
-                                                          "mppi"])
+                                                          "mppi", "pattern"],
+                   help="default: random; pattern: the yaw-limit pattern at every phase and "
+                        "amplitude (--planner-option window_deg=20, collective=\"hover\")")
     from ionocraft.models.train import PROFILES
-    from ionocraft.rewards import REWARDS
+    from ionocraft.rewards import REWARDS, get_reward
 
-    p.add_argument("--reward", default="sliding_sq", choices=sorted(REWARDS),
-                   help="planning reward (default sliding_sq: the published code's psi^2 "
-                        "inside 10 deg; sliding: the text's |psi|)")
+    def reward_name(text: str) -> str:
+        try:
+            get_reward(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+
+    p.add_argument("--reward", default="sliding_sq", type=reward_name, metavar="NAME[@DEG]",
+                   help=f"planning reward, one of {', '.join(sorted(REWARDS))} (default "
+                        "sliding_sq: the published code's psi^2 inside 10 deg; sliding: the "
+                        "text's |psi|; progress: signed yaw with the window as a barrier); "
+                        "a window reward takes its window as NAME@DEG, e.g. progress@20")
     p.add_argument("--profile", default="published", choices=sorted(PROFILES),
                    help="model/training profile (default published: 6 attitude states in and "
                         "out, the published training; full_state: 12-state MLP)")

@@ -10,7 +10,8 @@ Randomness: one ``torch.Generator`` per robot, so robot r's plans do not depend 
 robots are planned with it (batched planning == per-robot planning).
 
 Modules: :mod:`~.random_shooting` (paper), :mod:`~.constrained` (discrete primitives, paper's
-mimic experiment), :mod:`~.cem`, :mod:`~.mppi`, :mod:`~.oracle` (true-dynamics rollouts).
+mimic experiment), :mod:`~.cem`, :mod:`~.mppi`, :mod:`~.pattern` (the yaw-limit pattern at
+every phase and amplitude), :mod:`~.oracle` (true-dynamics rollouts).
 """
 
 from __future__ import annotations
@@ -55,10 +56,12 @@ from ionocraft.planners.cem import CEM  # noqa: E402
 from ionocraft.planners.constrained import ConstrainedShooting  # noqa: E402
 from ionocraft.planners.mppi import MPPI  # noqa: E402
 from ionocraft.planners.oracle import TrueDynamics  # noqa: E402
+from ionocraft.planners.pattern import PatternShooting  # noqa: E402
 from ionocraft.planners.random_shooting import RandomShooting  # noqa: E402
 
 PLANNERS: dict[str, type] = {"random": RandomShooting, "constrained": ConstrainedShooting,
-                             "cem": CEM, "mppi": MPPI}
+                             "cem": CEM, "mppi": MPPI, "pattern": PatternShooting}
 
-__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "Planner", "RandomShooting",
+__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "PatternShooting", "Planner",
+           "RandomShooting",
            "RolloutModel", "TrueDynamics", "make_generators"]

@@ -1,0 +1,146 @@
+"""Issue-11 part 2 pieces: the progress reward with its window barrier, window rewards by
+NAME@DEG, and the CLI's reward check."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ionocraft.rewards import PROGRESS_PENALTY, get_reward
+
+
+def test_window_rewards_take_their_window_from_the_name():
+    x = np.zeros((2, 12))
+    x[:, 3] = 0.3
+    x[1, 4] = math.radians(15)  # outside 10 deg, inside 20 deg
+    np.testing.assert_allclose(get_reward("sliding_sq")(x), [0.09, -math.radians(15) ** 2])
+    np.testing.assert_allclose(get_reward("sliding_sq@20")(x), [0.09, 0.09])
+    np.testing.assert_allclose(get_reward("sliding@20")(x), [0.3, 0.3])
+
+
+def test_progress_reward_is_signed_yaw_inside_and_a_barrier_outside():
+    x = np.zeros((4, 12))
+    x[:, 3] = [0.5, -0.5, 0.5, 0.5]
+    x[2, 5] = math.radians(25)       # roll 5 deg past a 20 deg window
+    x[3, 4] = -math.radians(19.9)    # pitch just inside
+    r = get_reward("progress@20")(x)
+    np.testing.assert_allclose(r[[0, 1, 3]], [0.5, -0.5, 0.5])
+    assert r[2] == pytest.approx(0.5 - PROGRESS_PENALTY * (1 + 5 / 20))
+    # any step outside costs more than the largest yaw a 40-step horizon can gain at 1000 deg/s
+    assert PROGRESS_PENALTY > 40 * math.radians(1000) * 0.01
+    # the same numbers on torch tensors (the planners' backend)
+    torch.testing.assert_close(get_reward("progress@20")(torch.tensor(x)), torch.tensor(r))
+
+
+@pytest.mark.parametrize("name, match", [
+    ("progress@95", r"window must be degrees in \(0, 90\)"),
+    ("progress@ten", "window must be degrees"),
+    ("naive@10", "has no attitude window"),
+    ("speed", "unknown reward"),
+])
+def test_bad_reward_names(name, match):
+    with pytest.raises(ValueError, match=match):
+        get_reward(name)
+
+
+def test_mbrl_config_and_cli_check_the_reward():
+    from ionocraft.cli import main
+    from ionocraft.mbrl import MBRLConfig
+    from ionocraft.runtime.config import ConfigError
+
+    assert MBRLConfig(reward="progress@20").reward == "progress@20"
+    with pytest.raises(ConfigError, match="reward"):
+        MBRLConfig(reward="progress@0")
+    with pytest.raises(SystemExit):
+        main(["mbrl", "--reward", "progress@100", "--robots", "1"])
+
+
+# ------------------------------------------------------------------------ pattern planner
+def _pattern(p=6):
+    """A period of p steps: pair A differential +d then -d, pair B a quarter later."""
+    t = np.arange(p)
+    d = 1e-4 * np.sign(np.sin(2 * np.pi * (t + 0.5) / p))
+    e = 1e-4 * np.sign(np.cos(2 * np.pi * (t + 0.5) / p))
+    m = 3e-4
+    return np.stack([m - d, m + e, m + d, m - e], axis=1)
+
+
+class _Recorder:
+    n_robots = 2
+
+    def returns(self, states, actions, reward, index=None):
+        self.actions = actions
+        return actions[..., 0, 2] - actions[..., 0, 0]  # prefers the largest s_A first step
+
+
+def test_pattern_candidates_are_every_phase_and_scale():
+    from ionocraft.planners import PatternShooting
+
+    pat = _pattern()
+    pl = PatternShooting(_Recorder(), "progress@20", pattern=pat, horizon=4,
+                         scales=(0.5, 1.0, 2.0), low=0.0, high=7.5e-4)
+    assert pl.n_candidates == 6 * 3
+    c = pl.candidates.double().numpy().reshape(6, 3, 4, 4)
+    for k in range(6):
+        np.testing.assert_allclose(c[k, 1], pat[(k + np.arange(4)) % 6], rtol=1e-6)
+        # pair means (hence the collective) kept; the differentials scaled
+        for s_i, s in enumerate((0.5, 2.0)):
+            j = 0 if s_i == 0 else 2
+            np.testing.assert_allclose(c[k, j, :, 0] + c[k, j, :, 2], c[k, 1, :, 0] + c[k, 1, :, 2],
+                                       rtol=1e-6)
+            np.testing.assert_allclose(c[k, j, :, 2] - c[k, j, :, 0],
+                                       s * (c[k, 1, :, 2] - c[k, 1, :, 0]), rtol=1e-5)
+    u = pl.plan(np.zeros((2, 12)))
+    assert u.shape == (2, 4)
+    phase, scale = pl.last_choice
+    assert np.all(scale == 2.0) and u[0, 2] - u[0, 0] == pytest.approx(4e-4, rel=1e-5)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"scales": ()}, "scales"), ({"scales": (1.0, -1.0)}, "scales"),
+    ({"pattern": np.zeros((3, 3))}, "pattern"), ({"pattern": np.full((2, 4), np.nan)}, "finite"),
+])
+def test_pattern_planner_bad_arguments(kw, match):
+    from ionocraft.planners import PatternShooting
+
+    args = {"pattern": _pattern(), **kw}
+    with pytest.raises(ValueError, match=match):
+        PatternShooting(_Recorder(), "progress@20", **args)
+
+
+def test_pattern_planner_in_the_mbrl_config():
+    from ionocraft.mbrl import MBRLConfig, PlannerConfig
+    from ionocraft.runtime.config import ConfigError
+
+    cfg = MBRLConfig(reward="progress@10",
+                     planner=PlannerConfig("pattern", 10, None, {"window_deg": 10.0}))
+    assert cfg.planner.n_candidates == 0  # checked on a stand-in: no optimisation here
+    with pytest.raises(ConfigError, match="leave n_candidates at 0"):
+        PlannerConfig("pattern", 10, 50)
+    with pytest.raises(ConfigError, match="scales"):
+        MBRLConfig(planner=PlannerConfig("pattern", 10, None, {"scales": [0.0]}))
+    with pytest.raises(ConfigError, match="unknown option"):
+        MBRLConfig(planner=PlannerConfig("pattern", 10, None, {"period": 4}))
+
+
+def test_pattern_planner_on_the_true_model_yaws_the_commanded_way():
+    """Oracle MPC over a small-window limit pattern: positive yaw, inside the window."""
+    from ionocraft.params import PAPER
+    from ionocraft.planners import PatternShooting, TrueDynamics
+    from ionocraft.robots import RobotBatch
+    from ionocraft.sim import BatchSimulator
+
+    pat = _pattern(20)
+    robots = RobotBatch.nominal(PAPER, 2)
+    pl = PatternShooting(TrueDynamics(PAPER, robots), "progress@5", pattern=pat, horizon=5,
+                         scales=(0.5, 1.0), low=0.0, high=7.5e-4)
+    sim = BatchSimulator(PAPER, robots, noise_std=0.0)
+    sim.reset(np.zeros((2, 12)))
+    att = []
+    for _ in range(150):
+        sim.step(pl.plan(sim.state))
+        att.append(np.abs(sim.state[:, 4:6]).max())
+    # this loop's bracket law (5/48) alpha^2 eps^3 gives ~0.15 deg/s: ~0.2 deg in 1.5 s
+    assert np.all(sim.state[:, 3] > math.radians(0.08))  # psi grew, in the + direction
+    assert max(att) < math.radians(5.0)
