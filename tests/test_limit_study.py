@@ -144,3 +144,11 @@ def test_pattern_planner_on_the_true_model_yaws_the_commanded_way():
     # this loop's bracket law (5/48) alpha^2 eps^3 gives ~0.15 deg/s: ~0.2 deg in 1.5 s
     assert np.all(sim.state[:, 3] > math.radians(0.08))  # psi grew, in the + direction
     assert max(att) < math.radians(5.0)
+
+
+def test_reward_window_of_a_reward_name():
+    from ionocraft.report.yaw_limit_section import reward_window_deg
+
+    assert reward_window_deg("progress@20") == 20.0
+    assert reward_window_deg("sliding_sq") == pytest.approx(10.0)
+    assert reward_window_deg("naive") is None

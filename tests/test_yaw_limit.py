@@ -365,7 +365,7 @@ def test_report_section_from_a_unit_row(small_paper, tmp_path):
     assert f"**{small_paper.yaw_rate_deg_s:.1f}**" in tables[0].rows[0]
     # the stabilised bracket at the limit's own window: 1.0 / limit
     frac = tables[1].rows[0]
-    assert frac[0].startswith("stabilised bracket") and frac[7] == (
+    assert frac[0].startswith("stabilised bracket") and frac[10] == (
         f"{100 * 1.0 / small_paper.yaw_rate_deg_s:.0f} %")
     assert all(b.path.exists() for b in doc.blocks if isinstance(b, Figure))
     assert (tmp_path / "tables" / "yaw_limit.csv").read_text().count("\n") == 2

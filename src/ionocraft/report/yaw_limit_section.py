@@ -154,8 +154,35 @@ def _plot_loops(rows: list[dict[str, Any]], path: Path) -> Path:
     return path
 
 
+def reward_window_deg(reward: str) -> float | None:
+    """The attitude window (deg) of a window reward name (``progress@20`` -> 20, the window
+    rewards without ``@`` -> their default 10 deg); None for the others."""
+    from ionocraft.rewards import DEFAULT_ETA_RAD, WINDOW_REWARDS
+
+    name, at, arg = str(reward).partition("@")
+    if name not in WINDOW_REWARDS:
+        return None
+    return float(arg) if at else math.degrees(DEFAULT_ETA_RAD)
+
+
+def _flown(sel: list[dict[str, Any]], t_full: float) -> dict[str, float]:
+    """Median yaw over the full T (deg/s; a crashed robot keeps the yaw made before the
+    crash), crash rate and median largest |theta| or |phi| (deg) of some MBRL flights."""
+    return {"yaw_deg_s": float(np.median([abs(float(t["psi_end_deg"])) / t_full
+                                          for t in sel])),
+            "crash_rate": float(np.mean([str(t["crashed"]).lower() in ("true", "1")
+                                         for t in sel])),
+            "window_deg": float(np.median([max(float(t["max_abs_theta_deg"]),
+                                               float(t["max_abs_phi_deg"])) for t in sel]))}
+
+
+FROM_TRIAL = 3
+"""Learned agents are judged from this trial on (the aim of the limit study)."""
+
+
 def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """The measured controllers as (name, condition, median yaw, crash rate, window used)."""
+    """Every measured controller: name, condition, median yaw, crash rate, window used and
+    the window its reward commands (None: no window reward)."""
     out: list[dict[str, Any]] = []
     for k, r in sorted(res.items()):
         if k.startswith("stabilised/") and r.get("noise_std", 0) == 0:
@@ -163,33 +190,27 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             best = max(r["rows"], key=lambda x: x["yaw_rate_deg_s"]["median"])
             out.append({"controller": f"stabilised bracket, best eps = {best['eps_s']:g} s",
                         "preset": r["preset"], "condition": cond, "noise": "none",
+                        "reward_window_deg": None,
                         "yaw_deg_s": best["yaw_rate_deg_s"]["median"],
                         "crash_rate": best["crash_fraction"],
                         "window_deg": best["max_attitude_deg"]["median"]})
-        elif k.startswith("mbrl/learning_curve/"):
+        elif k.startswith("mbrl/"):
+            run = k.split("/")[1]
             trials = r.get("trials", [])
-            cfg_preset = "paper"
-            last = max((int(t["trial"]) for t in trials), default=-1)
-            # a crashed robot keeps the yaw it made before the crash, over the full T
-            t_full = max((float(t["flight_time_s"]) for t in trials + r.get("references", [])),
-                         default=0.0)
-            for name, sel in (
-                    ("oracle MPC (true model)", [t for t in r.get("references", [])
-                                                 if t["controller"] == "oracle"]),
-                    (f"learned MBRL, trial {last}", [t for t in trials
-                                                     if int(t["trial"]) == last])):
-                if not sel:
-                    continue
-                out.append({"controller": name, "preset": cfg_preset,
-                            "condition": str(sel[0]["condition"]),
-                            "seed": int(sel[0]["seed"]), "noise": "preset's",
-                            "yaw_deg_s": float(np.median([abs(float(t["psi_end_deg"]))
-                                                          / t_full for t in sel])),
-                            "crash_rate": float(np.mean([str(t["crashed"]).lower()
-                                                         in ("true", "1") for t in sel])),
-                            "window_deg": float(np.median(
-                                [max(float(t["max_abs_theta_deg"]),
-                                     float(t["max_abs_phi_deg"])) for t in sel]))})
+            refs = [t for t in r.get("references", []) if t["controller"] == "oracle"]
+            if not trials:
+                continue
+            t_full = max(float(t["flight_time_s"]) for t in trials + refs)
+            last = max(int(t["trial"]) for t in trials)
+            first = min(FROM_TRIAL, last)
+            base = {"preset": "paper", "condition": str(trials[0]["condition"]),
+                    "seed": int(trials[0]["seed"]), "noise": "preset's",
+                    "reward_window_deg": reward_window_deg(trials[0]["reward"])}
+            groups = [(f"{run}: learned, trials {first}-{last}",
+                       [t for t in trials if int(t["trial"]) >= max(first, 1)]),
+                      (f"{run}: oracle MPC (true model)", refs)]
+            out += [base | {"controller": name} | _flown(sel, t_full)
+                    for name, sel in groups if sel]
     return out
 
 
@@ -197,39 +218,42 @@ def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                out: Path) -> None:
     from ionocraft.report.reproduction import _write_csv
 
-    ctl = _controller_rows(res)
-    if not ctl:
-        return
     body, flat = [], []
-    for c in ctl:
+    for c in _controller_rows(res):
         lim_used = limit_at(rows, c["preset"], "free", c["window_deg"])
-        lim_45 = limit_at(rows, c["preset"], "free", 45.0)
+        w_cmd = c["reward_window_deg"]
+        lim_cmd = limit_at(rows, c["preset"], "free", w_cmd) if w_cmd else None
         if lim_used is None:
             continue
-        frac_used = c["yaw_deg_s"] / lim_used
-        frac_45 = c["yaw_deg_s"] / lim_45 if lim_45 else float("nan")
-        flat.append(c | {"limit_at_window_deg_s": lim_used, "fraction_at_window": frac_used,
-                         "limit_45_deg_s": lim_45, "fraction_of_45": frac_45})
+        f_used = c["yaw_deg_s"] / lim_used
+        f_cmd = c["yaw_deg_s"] / lim_cmd if lim_cmd else None
+        flat.append(c | {"limit_at_window_used_deg_s": lim_used, "fraction_at_window_used":
+                         f_used, "limit_at_reward_window_deg_s": lim_cmd,
+                         "fraction_at_reward_window": f_cmd})
         body.append([c["controller"], c["condition"] + (f", seed {c['seed']}"
                                                         if "seed" in c else ""),
                      c["noise"], f"{c['yaw_deg_s']:.1f}", f"{100 * c['crash_rate']:.0f} %",
-                     f"{c['window_deg']:.1f}", f"{lim_used:.1f}", f"{100 * frac_used:.0f} %",
-                     f"{100 * frac_45:.1f} %"])
+                     f"{w_cmd:g}" if w_cmd else "-",
+                     f"{lim_cmd:.1f}" if lim_cmd else "-",
+                     f"{100 * f_cmd:.0f} %" if f_cmd is not None else "-",
+                     f"{c['window_deg']:.1f}", f"{lim_used:.1f}", f"{100 * f_used:.0f} %"])
     if not body:
         return
     _write_csv(out / "tables" / "yaw_limit_fractions.csv", flat)
+    doc.add(Heading("Measured controllers as fractions of the limit", 3))
     doc.add(Table(["controller", "condition", "noise", "median yaw (deg/s)", "crashed",
-                   "median window used (deg)", "limit there (deg/s)", "fraction",
-                   "fraction of the 45 deg limit"], body,
-                  caption="Every controller measured in this run against the limit (free "
-                          "collective, window at substeps, preset `paper`). Window used: "
-                          "the median over robots of max(|theta|, |phi|) over the flight; "
-                          "the limit there is interpolated between the measured windows "
-                          "(L^1.5 law beyond them). 45 deg is the crash threshold. MBRL yaw: "
-                          "|psi_end - psi_0| / T with T the full flight length, so a "
-                          "robot that crashed keeps only the yaw it made before the crash. "
-                          "The limit is noise-free from rest; the MBRL flights fly under "
-                          "the preset's noise (see the null rows of the MBRL section)."))
+                   "reward window (deg)", "limit there (deg/s)", "fraction",
+                   "median max angle flown (deg)", "limit there", "fraction"], body,
+                  caption="Every controller of this run against the limit (free "
+                          "collective, window at substeps, preset `paper`): at the window "
+                          "its reward commands, and at the largest angle it actually flew "
+                          "(the median over robots of max(|theta|, |phi|) over the flight). "
+                          "Limits between measured windows are interpolated, beyond them "
+                          "extrapolated with the L^1.5 law. MBRL yaw: |psi_end - psi_0| / T "
+                          "with T the full flight length, so a robot that crashed keeps only "
+                          "the yaw it made before the crash; learned agents pooled over "
+                          f"trials {FROM_TRIAL} to the last. The limit is noise-free from "
+                          "rest; MBRL flights fly under the preset's noise."))
 
 
 def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
@@ -262,4 +286,4 @@ def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) 
     _fractions(doc, rows, res, out)
 
 
-__all__ = ["limit_at", "yaw_limit_section"]
+__all__ = ["limit_at", "reward_window_deg", "yaw_limit_section"]
