@@ -8,8 +8,6 @@ at any time -- also from a partial run (missing experiments are listed as missin
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 from pathlib import Path
@@ -18,7 +16,7 @@ from typing import Any
 from ionocraft import paper as _paper
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.plots import plt
-from ionocraft.runs import run_is_quick
+from ionocraft.runs import run_is_quick, write_csv
 from ionocraft.runtime.store import atomic_write_json, atomic_write_text
 
 DEFAULT_PHASE = "1"
@@ -48,18 +46,6 @@ def _pct(x: float | None) -> str:
 
 def _dev(ours: float, paper: float) -> str:
     return f"{100 * (ours - paper) / paper:+.1f} %"
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    if not rows:
-        atomic_write_text(path, "")
-        return
-    keys = list(rows[0])
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_text(path, buf.getvalue())
 
 
 # ------------------------------------------------------------------------ sections
@@ -105,7 +91,7 @@ def _lie_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None
         phases = r["phases"]
         main = phases.get(DEFAULT_PHASE) or next(iter(phases.values()))
         flat = [dict(row, preset=r["preset"]) for ph in phases.values() for row in ph]
-        _write_csv(out / "tables" / f"table2_{r['preset']}.csv", flat)
+        write_csv(out / "tables" / f"table2_{r['preset']}.csv", flat)
         atomic_write_json(out / "tables" / f"table2_{r['preset']}.json", main)
         rows = []
         compare = r["preset"] == "paper"
@@ -219,7 +205,7 @@ def _crash_claim(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> No
                                     f"({r[i]['n_crashed']}/{r[i]['n_robots']})"
                                     for r in by_noise.values()] + ["> 90 %"])
     flat = [row for rs in by_noise.values() for row in rs]
-    _write_csv(out / "tables" / "crash_claim.csv", flat)
+    write_csv(out / "tables" / "crash_claim.csv", flat)
     n = flat[0]["n_robots"]
     doc.add(Table(header, rows, caption=(
         f"N = {n} robots (I_xx, I_yy x U(0.85, 1.15), initial roll/pitch U(+-pi/16)), "
@@ -250,7 +236,7 @@ def _stabilised(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> Non
                          f"{row['yaw_rate_deg_s']['median']:.2f}",
                          f"{row['yaw_rate_deg_s']['max']:.2f}", _pct(row["crash_fraction"]),
                          f"{row['null_baseline']['yaw_rate_deg_s']['median']:.2f}"])
-    _write_csv(out / "tables" / "stabilised.csv", flat)
+    write_csv(out / "tables" / "stabilised.csv", flat)
     doc.add(Table(["condition", "eps (s)", "yaw rate median (deg/s)", "max", "crashed",
                    "feedback only (null)"], rows,
                   caption="Sustained yaw rate over the full 10 s flight (|psi_end - psi_0| / "

@@ -25,6 +25,7 @@ import numpy as np
 
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.plots import plt
+from ionocraft.runs import write_csv
 
 PREFIX = "yaw_limit/"
 
@@ -55,8 +56,6 @@ def limit_at(rows: list[dict[str, Any]], preset: str, collective: str, window_de
 
 
 def _limit_table(doc: Document, rows: list[dict[str, Any]], out: Path) -> None:
-    from ionocraft.report.reproduction import _write_csv
-
     flat = []
     for preset in dict.fromkeys(r["preset"] for r in rows):
         body = []
@@ -97,7 +96,7 @@ def _limit_table(doc: Document, rows: list[dict[str, Any]], out: Path) -> None:
                     f"Noise columns: {n_noise} flights under the preset's state noise with "
                     "PD tracking of the pattern (yaw kept: mean over survivors), and the "
                     "noise-only null (the same loop holding level)."))
-    _write_csv(out / "tables" / "yaw_limit.csv", flat)
+    write_csv(out / "tables" / "yaw_limit.csv", flat)
 
 
 def _plot_limits(rows: list[dict[str, Any]], path: Path) -> Path:
@@ -216,8 +215,6 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
 
 def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[str, Any]],
                out: Path) -> None:
-    from ionocraft.report.reproduction import _write_csv
-
     body, flat = [], []
     for c in _controller_rows(res):
         lim_used = limit_at(rows, c["preset"], "free", c["window_deg"])
@@ -239,7 +236,7 @@ def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                      f"{c['window_deg']:.1f}", f"{lim_used:.1f}", f"{100 * f_used:.0f} %"])
     if not body:
         return
-    _write_csv(out / "tables" / "yaw_limit_fractions.csv", flat)
+    write_csv(out / "tables" / "yaw_limit_fractions.csv", flat)
     doc.add(Heading("Measured controllers as fractions of the limit", 3))
     doc.add(Table(["controller", "condition", "noise", "median yaw (deg/s)", "crashed",
                    "reward window (deg)", "limit there (deg/s)", "fraction",
