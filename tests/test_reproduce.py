@@ -63,7 +63,9 @@ def test_packaged_config_and_quick_profile():
     extra = set(u.key for u in build_units(load_config(beyond=True))) - set(keys)
     assert {k for k in keys if k.startswith("mbrl/learning_curve/")} == {
         f"mbrl/learning_curve/{c}/seed{s}" for c in ("nominal", "variation") for s in range(3)}
-    three_seeds = {f"mbrl/{run}/{c}/seed{s}" for run in ("full_state", "grey_box")
+    three_seeds = {f"mbrl/{run}/{c}/seed{s}" for run in ("full_state", "grey_box",
+                                                          "limit_pattern_L20",
+                                                          "limit_pattern_L10")
                    for c in ("nominal", "variation") for s in range(3)}
     assert extra == {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",

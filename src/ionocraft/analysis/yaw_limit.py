@@ -1037,8 +1037,9 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
     ``n_flights`` robots from rest (nominal model), noise from ``default_rng(seed)``; a robot
     crashes when |theta| or |phi| exceeds ``params.max_attitude_rad`` at a control step and is
     then taken out (its yaw counts until the crash). Returns the crash rate, the mean
-    |psi_end - psi_0| / T over survivors and over all robots (deg/s), the nominal rate, and
-    the same statistics for the noise-only null (hover forces, zero reference).
+    |psi_end - psi_0| / T over survivors and over all robots (deg/s), the median over robots
+    of the largest |theta| or |phi| at a control step (deg), the nominal rate, and the same
+    statistics for the noise-only null (hover forces, zero reference).
     """
     from ionocraft.robots import RobotBatch
     from ionocraft.sim import BatchSimulator
@@ -1065,6 +1066,7 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
                                         damping=damping, force_range=force_range)
         alive = np.ones(n_flights, dtype=bool)
         psi_end = np.zeros(n_flights)
+        max_att = np.zeros(n_flights)
         crash_step = np.full(n_flights, -1)
         for k in range(n):
             u = ctl.act(sim.state)
@@ -1073,6 +1075,7 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
             bad = alive & ((np.abs(st_[:, THETA]) > params.max_attitude_rad)
                            | (np.abs(st_[:, PHI]) > params.max_attitude_rad))
             psi_end[alive] = st_[alive, PSI]
+            max_att[alive] = np.maximum(max_att[alive], np.abs(st_[alive][:, [THETA, PHI]]).max(1))
             crash_step[bad] = k + 1
             alive &= ~bad
             sim.state[~alive] = 0.0  # taken out: parked at rest so it cannot go singular
@@ -1081,6 +1084,7 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
                      "yaw_deg_s_survivors": float(rates[alive].mean()) if alive.any()
                      else float("nan"),
                      "yaw_deg_s_all": float(rates.mean()),
+                     "max_attitude_deg_median": float(np.degrees(np.median(max_att))),
                      "first_crash_s": (float(crash_step[crash_step > 0].min()
                                              * params.control_dt_s)
                                        if (crash_step > 0).any() else None)}

@@ -253,6 +253,80 @@ def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                           "rest; MBRL flights fly under the preset's noise."))
 
 
+def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[str, Any]],
+               out: Path) -> None:
+    """Issue table: per window and condition the limit, the limit pattern with feedback
+    under noise, the stabilised bracket inside the window, and the MBRL runs whose reward
+    commands that window (oracle MPC and learned, pooled over seeds)."""
+    ctl = _controller_rows(res)
+    body, flat = [], []
+    for preset in dict.fromkeys(r["preset"] for r in rows):
+        windows = sorted({r["window_deg"] for r in rows if r["preset"] == preset
+                          and r["collective"] == "free" and r["enforce"] == "substep"})
+        for w in windows:
+            lim = limit_at(rows, preset, "free", w)
+            if lim is None:
+                continue
+            lr = next(r for r in rows if (r["preset"], r["collective"], r["enforce"],
+                                          r["window_deg"]) == (preset, "free", "substep", w))
+            entries: list[tuple[str, str, str, float, float | None, float | None]] = [
+                ("limit (noise 0, from rest)", "nominal", "-", lim, 0.0,
+                 lr["max_attitude_substep_deg"])]
+            rb = lr.get("robustness")
+            if rb:
+                for key, name in (("tracked", "limit pattern + PD, preset's noise"),
+                                  ("null", "PD holding level, preset's noise (null)")):
+                    entries.append((name, "nominal", f"{rb['n_flights']} flights",
+                                    rb[key]["yaw_deg_s_all"], rb[key]["crash_rate"],
+                                    rb[key].get("max_attitude_deg_median")))
+            for k, r in sorted(res.items()):
+                if not (k.startswith("stabilised/") and r["preset"] == preset):
+                    continue
+                inside = [x for x in r["rows"] if x["max_attitude_deg"]["median"] <= w]
+                if inside:
+                    b = max(inside, key=lambda x: x["yaw_rate_deg_s"]["median"])
+                    entries.append((f"stabilised bracket (eps = {b['eps_s']:g} s, noise "
+                                    f"{r.get('noise_std', 0):g})",
+                                    "variation" if r["variation"] else "nominal", "-",
+                                    b["yaw_rate_deg_s"]["median"], b["crash_fraction"],
+                                    b["max_attitude_deg"]["median"]))
+            groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+            for c in ctl:
+                rw = c.get("reward_window_deg")
+                if c["preset"] == preset and "seed" in c and rw is not None and abs(
+                        rw - w) < 1e-9:
+                    groups.setdefault((c["controller"], c["condition"]), []).append(c)
+            for (name, cond), cs in sorted(groups.items()):
+                seeds = sorted(c["seed"] for c in cs)
+                entries.append((name, cond, f"{len(seeds)} ({', '.join(map(str, seeds))})",
+                                float(np.median([c["yaw_deg_s"] for c in cs])),
+                                float(np.mean([c["crash_rate"] for c in cs])),
+                                float(np.median([c["window_deg"] for c in cs]))))
+            for name, cond, seeds, yaw, crash, ang in entries:
+                flat.append({"preset": preset, "window_deg": w, "controller": name,
+                             "condition": cond, "seeds": seeds, "yaw_deg_s": yaw,
+                             "fraction_of_limit": yaw / lim, "crash_rate": crash,
+                             "max_angle_deg": ang})
+                body.append([f"{preset}, {w:g}", cond, name, seeds, f"{yaw:.1f}",
+                             f"{100 * yaw / lim:.0f} %",
+                             "-" if crash is None else f"{100 * crash:.0f} %",
+                             "-" if ang is None else f"{ang:.1f}"])
+    if not body:
+        return
+    write_csv(out / "tables" / "yaw_limit_by_window.csv", flat)
+    doc.add(Heading("Learned control against the limit, by window", 3))
+    doc.add(Table(["preset, window (deg)", "condition", "controller", "seeds",
+                   "yaw (deg/s)", "fraction of the limit", "crashed", "max angle (deg)"],
+                  body, caption=(
+                      "The limit of the window (free collective), the limit's pattern flown "
+                      "with PD tracking under the preset's noise, the stabilised bracket at "
+                      "its best hold time inside the window, and every MBRL run whose reward "
+                      "commands this window (its oracle MPC and its learned agent from trial "
+                      f"{FROM_TRIAL} on; yaw: median over seeds of the per-seed medians, "
+                      "crashes: mean over seeds). Aim: learned, >= 80 % of the limit, no "
+                      "crash.")))
+
+
 def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     doc.add(Heading("The yaw limit: how fast this robot can yaw"))
     rows = _rows(res)
@@ -280,6 +354,7 @@ def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) 
                        "One period of each optimal loop in the (theta, phi) plane, at every "
                        "1 ms substep; dotted squares: the windows. Yaw per period is the "
                        "loop's (sec-weighted) enclosed area."))
+    _by_window(doc, rows, res, out)
     _fractions(doc, rows, res, out)
 
 
