@@ -363,8 +363,13 @@ def test_report_section_from_a_unit_row(small_paper, tmp_path):
                             "stabilised/paper/nominal": stab}, tmp_path)
     tables = [b for b in doc.blocks if isinstance(b, Table)]
     assert f"**{small_paper.yaw_rate_deg_s:.1f}**" in tables[0].rows[0]
-    # the stabilised bracket at the limit's own window: 1.0 / limit
-    frac = tables[1].rows[0]
+    # by window: the limit itself is 100 %, the bracket (inside 3 deg) 1.0 / limit
+    by_w = next(t for t in tables if "fraction of the limit" in t.header)
+    assert by_w.rows[0][2].startswith("limit") and by_w.rows[0][5] == "100 %"
+    assert by_w.rows[-1][2].startswith("stabilised") and by_w.rows[-1][5] == (
+        f"{100 * 1.0 / small_paper.yaw_rate_deg_s:.0f} %")
+    # the stabilised bracket at the angle it flew (3 deg, the limit's own window)
+    frac = next(t for t in tables if "reward window (deg)" in t.header).rows[0]
     assert frac[0].startswith("stabilised bracket") and frac[10] == (
         f"{100 * 1.0 / small_paper.yaw_rate_deg_s:.0f} %")
     assert all(b.path.exists() for b in doc.blocks if isinstance(b, Figure))

@@ -1037,7 +1037,8 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
     ``n_flights`` robots from rest (nominal model), noise from ``default_rng(seed)``; a robot
     crashes when |theta| or |phi| exceeds ``params.max_attitude_rad`` at a control step and is
     then taken out (its yaw counts until the crash). Returns the crash rate, the mean
-    |psi_end - psi_0| / T over survivors and over all robots (deg/s), the median over robots
+    |psi_end - psi_0| / T over survivors and over all robots (deg/s), its signed mean over all
+    robots (positive: the nominal pattern's direction; ~0 for the null), the median over robots
     of the largest |theta| or |phi| at a control step (deg), the nominal rate, and the same
     statistics for the noise-only null (hover forces, zero reference).
     """
@@ -1080,10 +1081,13 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
             alive &= ~bad
             sim.state[~alive] = 0.0  # taken out: parked at rest so it cannot go singular
         rates = np.degrees(np.abs(psi_end)) / t
+        sign = 1.0 if nominal[-1, PSI] >= 0 else -1.0  # the pattern's direction
+        signed = np.degrees(sign * psi_end) / t
         out[name] = {"crash_rate": float(1 - alive.mean()),
                      "yaw_deg_s_survivors": float(rates[alive].mean()) if alive.any()
                      else float("nan"),
                      "yaw_deg_s_all": float(rates.mean()),
+                     "signed_yaw_deg_s_all": float(signed.mean()),
                      "max_attitude_deg_median": float(np.degrees(np.median(max_att))),
                      "first_crash_s": (float(crash_step[crash_step > 0].min()
                                              * params.control_dt_s)

@@ -164,11 +164,15 @@ def reward_window_deg(reward: str) -> float | None:
     return float(arg) if at else math.degrees(DEFAULT_ETA_RAD)
 
 
-def _flown(sel: list[dict[str, Any]], t_full: float) -> dict[str, float]:
+def _flown(sel: list[dict[str, Any]], t_full: float, signed: bool) -> dict[str, float]:
     """Median yaw over the full T (deg/s; a crashed robot keeps the yaw made before the
-    crash), crash rate and median largest |theta| or |phi| (deg) of some MBRL flights."""
-    return {"yaw_deg_s": float(np.median([abs(float(t["psi_end_deg"])) / t_full
-                                          for t in sel])),
+    crash; ``signed``: psi_end itself, positive = the commanded direction, else |psi_end|),
+    crash rate and median largest |theta| or |phi| (deg) of some MBRL flights."""
+    def yaw(t: dict[str, Any]) -> float:
+        v = float(t["psi_end_deg"])
+        return (v if signed else abs(v)) / t_full
+
+    return {"yaw_deg_s": float(np.median([yaw(t) for t in sel])), "signed": signed,
             "crash_rate": float(np.mean([str(t["crashed"]).lower() in ("true", "1")
                                          for t in sel])),
             "window_deg": float(np.median([max(float(t["max_abs_theta_deg"]),
@@ -208,7 +212,9 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             groups = [(f"{run}: learned, trials {first}-{last}",
                        [t for t in trials if int(t["trial"]) >= max(first, 1)]),
                       (f"{run}: oracle MPC (true model)", refs)]
-            out += [base | {"controller": name} | _flown(sel, t_full)
+            # the progress reward commands positive yaw: its runs are judged signed
+            signed = str(trials[0]["reward"]).startswith("progress")
+            out += [base | {"controller": name} | _flown(sel, t_full, signed)
                     for name, sel in groups if sel]
     return out
 
@@ -277,7 +283,9 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                 for key, name in (("tracked", "limit pattern + PD, preset's noise"),
                                   ("null", "PD holding level, preset's noise (null)")):
                     entries.append((name, "nominal", f"{rb['n_flights']} flights",
-                                    rb[key]["yaw_deg_s_all"], rb[key]["crash_rate"],
+                                    rb[key].get("signed_yaw_deg_s_all",
+                                                rb[key]["yaw_deg_s_all"]),
+                                    rb[key]["crash_rate"],
                                     rb[key].get("max_attitude_deg_median")))
             for k, r in sorted(res.items()):
                 if not (k.startswith("stabilised/") and r["preset"] == preset):
@@ -323,8 +331,13 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                       "its best hold time inside the window, and every MBRL run whose reward "
                       "commands this window (its oracle MPC and its learned agent from trial "
                       f"{FROM_TRIAL} on; yaw: median over seeds of the per-seed medians, "
-                      "crashes: mean over seeds). Aim: learned, >= 80 % of the limit, no "
-                      "crash.")))
+                      "crashes: mean over seeds). Yaw is signed (positive: the commanded "
+                      "direction) for the limit pattern, its null and the `progress` reward "
+                      "runs, |psi_end - psi_0| / T for the others; under the `paper` "
+                      "preset's noise the level-holding null drifts in yaw (its omega_z "
+                      "noise integrates, and nothing can torque yaw back), so unsigned "
+                      "numbers there include that drift. Aim: learned, >= 80 % of the "
+                      "limit, no crash.")))
 
 
 def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
