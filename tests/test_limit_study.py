@@ -93,8 +93,9 @@ def test_pattern_candidates_are_every_phase_and_scale():
                                        s * (c[k, 1, :, 2] - c[k, 1, :, 0]), rtol=1e-5)
     u = pl.plan(np.zeros((2, 12)))
     assert u.shape == (2, 4)
-    phase, scale = pl.last_choice
-    assert np.all(scale == 2.0) and u[0, 2] - u[0, 0] == pytest.approx(4e-4, rel=1e-5)
+    assert not hasattr(pl, "last_choice")  # not a primitive index (the MBRL flights record those)
+    assert np.all(pl.last_scale == 2.0) and pl.last_phase.shape == (2,)
+    assert np.all(pl.last_scale == 2.0) and u[0, 2] - u[0, 0] == pytest.approx(4e-4, rel=1e-5)
 
 
 @pytest.mark.parametrize("kw, match", [

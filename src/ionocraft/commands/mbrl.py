@@ -85,6 +85,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated reference runs ('' for none)")
     p.add_argument("--keep-models", default="last", choices=["all", "last", "none"])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise-std", type=float, default=None, metavar="SIGMA",
+                   help="state noise per control step (default: the preset's; 0 = none)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:n] (planning)")
     p.add_argument("--memory-limit-gb", type=float, default=None,
                    help="refuse a run whose memory estimate exceeds this (GiB; 0 = no "
@@ -162,7 +164,7 @@ def build_config(args: argparse.Namespace) -> Any:
                       n_trials=args.trials, max_steps=args.steps, reward=args.reward,
                       planner=planner, profile=args.profile, model=model, train=train,
                       oracle=args.oracle, seed=args.seed, device=args.device,
-                      refly_jump_deg=args.refly_jump_deg)
+                      refly_jump_deg=args.refly_jump_deg, noise_std=args.noise_std)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -79,8 +79,8 @@ class PatternShooting(SamplingPlanner):
         self.pattern = torch.as_tensor(pat, dtype=torch.float32)
         self.scales = torch.as_tensor(sc, dtype=torch.float32)
         self.candidates = self._build()
-        self.last_choice: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64),
-                                                           np.zeros(0))
+        self.last_phase = np.zeros(0, np.int64)   # chosen phase k of each planned robot
+        self.last_scale = np.zeros(0)              # and its scale s
 
     def _build(self) -> torch.Tensor:
         """(N = P x S, H, 4): phase-major, scale-minor."""
@@ -95,7 +95,7 @@ class PatternShooting(SamplingPlanner):
         return cand.reshape(-1, h, N_ACTIONS)
 
     def _empty(self) -> None:
-        self.last_choice = (np.zeros(0, np.int64), np.zeros(0))
+        self.last_phase, self.last_scale = np.zeros(0, np.int64), np.zeros(0)
 
     def optimise(self, x: torch.Tensor, index: torch.Tensor, init: torch.Tensor) -> (
         tuple[torch.Tensor, None]
@@ -104,6 +104,6 @@ class PatternShooting(SamplingPlanner):
         ret = self._evaluate(x, cand, index)
         best = ret.argmax(dim=1)
         n_s = self.scales.numel()
-        self.last_choice = ((best // n_s).numpy().astype(np.int64),
-                            self.scales[best % n_s].double().numpy())
+        self.last_phase = (best // n_s).numpy().astype(np.int64)
+        self.last_scale = self.scales[best % n_s].double().numpy()
         return self.candidates[best, 0], None
