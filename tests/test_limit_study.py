@@ -153,3 +153,16 @@ def test_reward_window_of_a_reward_name():
     assert reward_window_deg("progress@20") == 20.0
     assert reward_window_deg("sliding_sq") == pytest.approx(10.0)
     assert reward_window_deg("naive") is None
+
+
+def test_cli_builds_the_limit_study_config():
+    from ionocraft.cli import build_parser
+    from ionocraft.commands.mbrl import build_config
+
+    args = build_parser().parse_args([
+        "mbrl", "--reward", "progress@20", "--planner", "pattern", "--horizon", "20",
+        "--planner-option", "window_deg=20", "--noise-std", "0"])
+    cfg = build_config(args)
+    assert (cfg.reward, cfg.noise_std, cfg.planner.name, cfg.planner.n_candidates) == (
+        "progress@20", 0.0, "pattern", 0)
+    assert cfg.planner.options == {"window_deg": 20} and cfg.params.noise_std == 0.0
