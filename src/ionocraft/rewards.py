@@ -88,7 +88,10 @@ def yaw_reward(x: Any, u: Any = None) -> Any:
 REWARDS: dict[str, Reward] = {"sliding_sq": sliding_sq_reward, "sliding": sliding_mode_reward,
                               "naive": naive_reward, "yaw": yaw_reward,
                               "progress": progress_reward}
-WINDOW_REWARDS = ("sliding_sq", "sliding", "progress")
+_WINDOWED: dict[str, Callable[..., Any]] = {"sliding_sq": sliding_sq_reward,
+                                            "sliding": sliding_mode_reward,
+                                            "progress": progress_reward}
+WINDOW_REWARDS = tuple(_WINDOWED)
 """Rewards with an attitude window eta, set by ``NAME@DEG``."""
 
 
@@ -114,7 +117,7 @@ def get_reward(reward: str | Reward) -> Reward:
         deg = math.nan
     if not (math.isfinite(deg) and 0 < deg < 90):
         raise ValueError(f"reward {reward!r}: the window must be degrees in (0, 90), got {arg!r}")
-    return functools.partial(REWARDS[name], eta_rad=math.radians(deg))
+    return functools.partial(_WINDOWED[name], eta_rad=math.radians(deg))
 
 
 def angle_jumps(states: Any, limit_rad: float) -> Any:

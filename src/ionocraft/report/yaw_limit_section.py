@@ -265,7 +265,8 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
     under noise, the stabilised bracket inside the window, and the MBRL runs whose reward
     commands that window (oracle MPC and learned, pooled over seeds)."""
     ctl = _controller_rows(res)
-    body, flat = [], []
+    body: list[list[str]] = []
+    flat: list[dict[str, Any]] = []
     for preset in dict.fromkeys(r["preset"] for r in rows):
         windows = sorted({r["window_deg"] for r in rows if r["preset"] == preset
                           and r["collective"] == "free" and r["enforce"] == "substep"})
@@ -305,8 +306,8 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                         rw - w) < 1e-9:
                     groups.setdefault((c["controller"], c["condition"]), []).append(c)
             for (name, cond), cs in sorted(groups.items()):
-                seeds = sorted(c["seed"] for c in cs)
-                entries.append((name, cond, f"{len(seeds)} ({', '.join(map(str, seeds))})",
+                used = sorted(c["seed"] for c in cs)
+                entries.append((name, cond, f"{len(used)} ({', '.join(map(str, used))})",
                                 float(np.median([c["yaw_deg_s"] for c in cs])),
                                 float(np.mean([c["crash_rate"] for c in cs])),
                                 float(np.median([c["window_deg"] for c in cs]))))
