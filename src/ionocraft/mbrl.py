@@ -118,7 +118,7 @@ class PlannerConfig:
     """Planner arguments that :func:`make_planner` fills in (not options)."""
 
     @staticmethod
-    def planner_class(name: str) -> type:
+    def planner_class(name: str) -> type[Any]:
         return {"random": RandomShooting, "constrained": ConstrainedShooting, "cem": CEM,
                 "mppi": MPPI, "pattern": PatternShooting}[name]
 
@@ -496,7 +496,8 @@ def build_robots(config: MBRLConfig, robots: Sequence[int] | None = None) -> Rob
 
 def initial_state_batch(config: MBRLConfig, trial: int,
                         robots: Sequence[int] | None = None,
-                        attempts: Sequence[int] | None = None) -> NDArray[np.float64]:
+                        attempts: Sequence[int] | NDArray[np.integer[Any]] | None = None,
+                        ) -> NDArray[np.float64]:
     """(R, 12) start states of ``trial``: at rest, or with random roll/pitch (condition)."""
     params = config.params
     ids = list(range(config.n_robots) if robots is None else robots)
@@ -560,7 +561,8 @@ class SubsetController(Controller):
     """Flies some of a controller's robots: local robot i is robot ``members[i]`` of ``ctrl``
     (re-flown flights plan with the full run's model and generators)."""
 
-    def __init__(self, ctrl: Controller, members: Sequence[int]) -> None:
+    def __init__(self, ctrl: Controller,
+                 members: Sequence[int] | NDArray[np.integer[Any]]) -> None:
         self.ctrl = ctrl
         self.members = np.asarray(members, dtype=np.int64)
         self.name = ctrl.name
@@ -614,7 +616,7 @@ class OpenLoopController(Controller):
         return u[np.asarray(index, dtype=np.int64)]
 
 
-def primitive_set(name: str = "published") -> dict[str, tuple[float, float, float, float]]:
+def primitive_set(name: str = "published") -> dict[str, Sequence[float]]:
     """The Lie-bracket primitive set (``ionocraft.control.lie_bracket.PRIMITIVE_SETS``)."""
     from ionocraft.control.lie_bracket import PRIMITIVE_SETS
 
@@ -692,7 +694,7 @@ def train_models(config: MBRLConfig, trial: int, data: Sequence[Transitions],
 
 
 def _trial_controller(config: MBRLConfig, trial: int, ids: Sequence[int], model: Any,
-                      attempts: Sequence[int]) -> Controller:
+                      attempts: Sequence[int] | NDArray[np.integer[Any]]) -> Controller:
     """Trial 0: random actions; later: the configured planner over ``model`` (robot j of the
     model is run robot ``ids[j]``). Robot j's draws come from its ``attempts[j]`` streams."""
     lo, hi = config.force_range_N
@@ -730,10 +732,11 @@ def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBa
         if not redo.size:
             break
         attempts[redo] += 1
-        sub_ids = [ids[j] for j in redo]
+        sub_ids = [ids[int(j)] for j in redo]
         ctrl = SubsetController(_trial_controller(config, trial, ids, model, attempts), redo)
         x0 = initial_state_batch(config, trial, sub_ids, attempts[redo])
-        noise = [np_rng(config.seed, ids[j], trial, _NOISE, int(attempts[j])) for j in redo]
+        noise = [np_rng(config.seed, ids[int(j)], trial, _NOISE, int(attempts[j]))
+                 for j in redo]
         again = fly(ctrl, params, batch.subset(redo), x0, noise, steps)
         flights = flights.with_rows(redo, again)
         redo = redo[angle_jumps(again.states, limit)]

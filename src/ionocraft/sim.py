@@ -304,7 +304,8 @@ def numba_threads() -> int:
     """Threads the parallel kernel uses (NUMBA_NUM_THREADS, default: all cores)."""
     import numba as nb
 
-    return int(nb.config.NUMBA_NUM_THREADS)
+    # numba.config sets NUMBA_NUM_THREADS at import via globals(), invisible to mypy
+    return int(nb.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 
 
 def warmup(params: Any = None) -> None:

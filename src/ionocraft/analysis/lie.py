@@ -29,12 +29,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 import sympy as sp
 
-Field = sp.Matrix
+Field: TypeAlias = sp.Matrix
 
 
 def jacobian(vector_field: Field, x: Sequence[sp.Symbol]) -> sp.Matrix:

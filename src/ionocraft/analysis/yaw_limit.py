@@ -887,7 +887,7 @@ def _steering_warm(st: _Setup, steps: int, target: NDArray[np.float64]) -> NDArr
         g[1, 2 * i:2 * i + 2] = 0.5 * a.alpha_x * wpos
         g[2, 2 * i:2 * i + 2] = 0.5 * a.alpha_x * h
         g[3, 2 * i:2 * i + 2] = 0.5 * a.alpha_y * h * np.array([1.0, -1.0])
-    return np.linalg.lstsq(g, target, rcond=None)[0]
+    return np.asarray(np.linalg.lstsq(g, target, rcond=None)[0], dtype=np.float64)
 
 
 def _gauss_newton(prob: _Problem, z: NDArray[np.float64], rows: slice, st: _Setup,
@@ -1317,10 +1317,10 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
     bp = best_period()
     for _ in range(starts - 1):
         run(bp, 0.3)
-    good = [o for o in orbits.values() if o["ok"]]
-    if not good:
+    good_orbits = [o for o in orbits.values() if o["ok"]]
+    if not good_orbits:
         notes.append("no orbit met periodicity and the window; the best is reported")
-    orbit = max(good or list(orbits.values()), key=lambda o: o["rate_rad_s"])
+    orbit = max(good_orbits or list(orbits.values()), key=lambda o: o["rate_rad_s"])
     p = orbit["period_steps"]
     searched = sorted(orbits)
     edge = len(searched) > 1 and p in (searched[0], searched[-1])

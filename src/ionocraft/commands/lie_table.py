@@ -82,8 +82,8 @@ def stabilised_rows(preset: str, eps: list[float] | None, phase: int | None,
     eps_list = list(eps) if eps else list(lt.STABILISED_EPS)
     ph = DEFAULT_PHASE if phase is None else phase
     n = max(trials, 1)
-    common = {"natural_frequency_rad_s": wn, "damping": zeta, "primitive_set": primitives,
-              "phase": ph}
+    common: dict[str, Any] = {"natural_frequency_rad_s": wn, "damping": zeta,
+                              "primitive_set": primitives, "phase": ph}
     cases = {
         "nominal": lt.stabilised_performance(params, eps_list, 1, seed, variation=False,
                                              **common),

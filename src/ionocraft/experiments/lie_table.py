@@ -289,8 +289,9 @@ def stabilised_performance(params: IonocraftParams = PAPER,
     robots, x0 = _robots_and_states(params, n_robots, rng, variation, variation)
     k = len(eps_list) + 1
     robots_t, x0_t = _tile(robots, x0, k)
-    kwargs = {"params": params, "natural_frequency_rad_s": natural_frequency_rad_s,
-              "damping": damping}
+    kwargs: dict[str, Any] = {"params": params,
+                              "natural_frequency_rad_s": natural_frequency_rad_s,
+                              "damping": damping}
     groups: list[tuple[Controller, int]] = [
         (StabilisedLieBracketController(e, primitive_set, order, phase, **kwargs), n_robots)
         for e in eps_list
@@ -335,8 +336,8 @@ def yaw_rate_scaling(rows: Sequence[Mapping[str, Any]], key: str = "yaw_rate_deg
 ):
     """Least-squares exponent p of yaw rate ~ eps^p over rows (log-log fit)."""
     e = np.array([float(r["eps_s"]) for r in rows])
-    y = [r[key] for r in rows]
-    y = np.array([v["mean"] if isinstance(v, Mapping) else v for v in y], dtype=float)
+    vals = [r[key] for r in rows]
+    y = np.array([v["mean"] if isinstance(v, Mapping) else v for v in vals], dtype=float)
     ok = np.isfinite(y) & (y > 0)
     if ok.sum() < 2:
         return math.nan

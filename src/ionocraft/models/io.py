@@ -142,8 +142,8 @@ def load_dynamics(path: str | Path, *, device: str = "cpu",
             net.max_logvar.copy_(tensors["max_logvar"])
             net.min_logvar.copy_(tensors["min_logvar"])
         net.eval()
-        for p in net.parameters():
-            p.requires_grad_(False)
+        for param in net.parameters():
+            param.requires_grad_(False)
         return LearnedDynamics(net, Normalizer.from_dict(meta["input_norm"]),
                                Normalizer.from_dict(meta["target_norm"]), meta["state_index"],
                                r, e, propagation=meta["propagation"],

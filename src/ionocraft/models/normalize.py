@@ -46,7 +46,9 @@ class Normalizer:
             raise ValueError("normaliser std must be positive")
         self.mean = mean_t.double()
         self.std = std_t.double()
-        self._cache: dict[tuple[Any, Any], tuple[torch.Tensor, torch.Tensor]] = {}
+        # keyed by (dtype, device, model index or None)
+        self._cache: dict[tuple[torch.dtype, torch.device, tuple[Any, ...] | None],
+                          tuple[torch.Tensor, torch.Tensor]] = {}
 
     @classmethod
     def fit(cls, data: Sequence[ArrayLike],

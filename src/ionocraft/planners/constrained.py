@@ -52,7 +52,7 @@ class ConstrainedShooting(SamplingPlanner):
             raise ValueError("primitive forces must be finite and >= 0")
         self.exhaustive = n_candidates is None
         p = prim.shape[0]
-        if self.exhaustive:
+        if n_candidates is None:  # self.exhaustive, spelled so that mypy narrows
             if p ** horizon > MAX_EXHAUSTIVE:
                 raise ValueError(f"{p}^{horizon} sequences is too many to enumerate; "
                                  "give n_candidates")

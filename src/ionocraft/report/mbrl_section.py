@@ -329,7 +329,7 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         "crash-free tail: no robot crashed in that trial or any later one (how many trials "
         "it takes to learn to stay up)."))
     rows, csv_rows = [], []
-    runs_for_plot: dict[str, Path] = {}
+    runs_for_plot: dict[str, str | Path] = {}
     labels: dict[str, str] = {}
     for k in keys:
         cfg = configs[k]

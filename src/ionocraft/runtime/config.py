@@ -18,7 +18,7 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+from typing import Any, Literal, TypeVar, cast, get_args, get_origin, get_type_hints
 
 T = TypeVar("T")
 
@@ -238,8 +238,11 @@ def check_number(key: str, value: Any, lo: float | None = None, hi: float | None
         raise ConfigError(f"{key}: expected {kind}, got {_describe(value)}")
     if not integer and not math.isfinite(float(value)):
         raise ConfigError(f"{key}: must be a finite number, got {value!r}")
-    low = lo is not None and (value <= lo if lo_open else value < lo)
-    high = hi is not None and (value >= hi if hi_open else value > hi)
+    # typeshed's numbers.Real declares only < and <=; the reals accepted here (int, float,
+    # NumPy scalars) compare with a float both ways
+    num = cast(float, value)
+    low = lo is not None and (num <= lo if lo_open else num < lo)
+    high = hi is not None and (num >= hi if hi_open else num > hi)
     if low or high:
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"

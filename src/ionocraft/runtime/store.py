@@ -50,7 +50,8 @@ def fingerprint_unit(obj: Any, workdir: Path | None = None) -> dict[str, Any]:
     return {"hash": fingerprint(obj)}
 
 
-UNIT_KEYS: dict[str, type] = {"key": str, "config_fingerprint": str, "result": dict}
+UNIT_KEYS: dict[str, type | tuple[type, ...]] = {"key": str, "config_fingerprint": str,
+                                               "result": dict}
 """The entries every unit record holds (``checksum`` too, since checksums exist)."""
 
 

@@ -107,7 +107,9 @@ def apply(threads: int | None = None, *, force: bool = False) -> int:
     if "numba" in sys.modules:
         import numba
 
-        numba.set_num_threads(min(n, int(numba.config.NUMBA_NUM_THREADS)))
+        # numba.config sets NUMBA_NUM_THREADS at import via globals(), invisible to mypy
+        max_threads = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+        numba.set_num_threads(min(n, max_threads))
     return n
 
 
