@@ -166,3 +166,36 @@ def test_cli_builds_the_limit_study_config():
     assert (cfg.reward, cfg.noise_std, cfg.planner.name, cfg.planner.n_candidates) == (
         "progress@20", 0.0, "pattern", 0)
     assert cfg.planner.options == {"window_deg": 20} and cfg.params.noise_std == 0.0
+
+
+def test_horizon_errors_of_a_run_match_a_direct_one_step_computation(tmp_path):
+    """k = 1: the model's one-step predictions on its own trial, computed here directly."""
+    import torch
+
+    from ionocraft.analysis.mbrl_runs import horizon_errors
+    from ionocraft.experiments.mbrl import run_experiment
+    from ionocraft.mbrl import MBRLConfig, ModelConfig, PlannerConfig, TrainConfig
+    from ionocraft.models import load_dynamics
+    from ionocraft.runs import RunLayout, load_trial_flights
+
+    cfg = MBRLConfig(n_robots=2, n_trials=1, max_steps=30, random_steps=30, seed=2,
+                     planner=PlannerConfig("random", horizon=2, n_candidates=8),
+                     model=ModelConfig(hidden=8, layers=1), train=TrainConfig(epochs=1))
+    out = run_experiment(cfg, tmp_path / "run", references=[])
+    e = horizon_errors(out, "trial", horizons=(1, 3))
+    fl = load_trial_flights(out, 1)
+    dyn = load_dynamics(RunLayout(out).model("last"))
+    sq = []
+    for r in range(2):
+        n = int(fl.steps[r])
+        if n < 3:
+            continue
+        x = torch.as_tensor(fl.states[r, :n], dtype=torch.float32)[None]
+        u = torch.as_tensor(fl.actions[r, :n], dtype=torch.float32)[None]
+        pred = dyn.predict(x, u, index=torch.tensor([r]))[0].double().numpy()
+        sq.append(np.mean((pred[:, 3:6] - fl.states[r, 1:n + 1, 3:6]) ** 2))
+    assert e["robots"] == len(sq) >= 1 and e["horizons"] == [1, 3]
+    ang = e["groups"]["angles"]
+    assert ang["unit"] == "deg"
+    assert ang["model"][0] == pytest.approx(math.degrees(math.sqrt(np.mean(sq))), rel=1e-5)
+    assert all(v >= 0 for v in ang["persistence"]) and ang["persistence"][1] > 0

@@ -6,7 +6,9 @@ re-running them.
 * :func:`primitive_similarity`, :func:`similarity_null` -- how closely a primitive sequence
   follows the Lie bracket, and the chance level;
 * :func:`mimic_similarity` -- constrained planner vs the Lie bracket, per trial, against chance;
-* :func:`flight_phases` -- roll/pitch phase and loop area of every robot's flight.
+* :func:`flight_phases` -- roll/pitch phase and loop area of every robot's flight;
+* :func:`horizon_errors` -- a run's learned model, rolled out open loop over the planning
+  horizon on flights of the run (its own, or its oracle's): where the yaw is lost.
 
 Depends on the data layer, NumPy and the Lie-bracket definitions only.
 """
@@ -196,5 +198,54 @@ def flight_phases(run_dir: str | Path, trial: int | None = None, min_steps: int 
     return out
 
 
-__all__ = ["flight_phases", "mimic_similarity", "primitive_similarity", "run_digest",
+def horizon_errors(run_dir: str | Path, flights: str = "trial", *, model: str = "last",
+                   horizons: Sequence[int] = (1, 5, 10, 20)) -> dict[str, Any]:
+    """Open-loop k-step prediction error of a run's learned model on the run's own flights.
+
+    ``model``: ``"last"`` or ``"trial_K"`` (a model the run kept under ``models/``);
+    ``flights``: ``"trial"`` (the flights of the trial that model flew) or a reference name
+    (``"oracle"``: the oracle MPC's flights, the trajectories the planner wants to follow).
+    Every robot's model is scored on that robot's flight (at least max(horizons) steps long)
+    with
+    :func:`ionocraft.models.logs.multistep_errors` (own predictions fed back, the flown forces),
+    and the squared errors are pooled over robots. Returns ``{"horizons", "robots",
+    "groups": {name: {"unit", "model", "persistence"}}}``, RMSE per k in deg (angles), deg/s
+    (rates); "persistence" predicts x_(s+k) = x_s, the baseline a model has to beat.
+    """
+    from ionocraft.models import load_dynamics
+    from ionocraft.models.logs import FlightLog, multistep_errors
+    from ionocraft.runs import load_flights
+
+    layout = RunLayout(Path(run_dir))
+    dyn = load_dynamics(layout.model(model))
+    if flights == "trial":
+        trials = sorted({int(r["trial"]) for r in read_csv(layout.trials)})
+        k = trials[-1] if model == "last" else int(model.split("_")[-1])
+        fl = load_trial_flights(run_dir, k)
+    else:
+        fl = load_flights(layout.reference_flights(flights))
+    pooled: dict[str, dict[str, Any]] = {}
+    used = 0
+    for r in range(min(fl.states.shape[0], dyn.n_robots)):
+        n = int(fl.steps[r])
+        if n < max(horizons):
+            continue
+        log = FlightLog(fl.states[r, :n + 1], fl.actions[r, :n], fl.control_dt_s,
+                        np.arange(n + 1, dtype=np.float64) * fl.control_dt_s)
+        e = multistep_errors(dyn, [log], horizons, robot=r)
+        used += 1
+        for g, v in e["groups"].items():
+            acc = pooled.setdefault(g, {"unit": v["unit"], "model": 0.0, "persistence": 0.0})
+            acc["model"] = acc["model"] + np.square(v["model"])
+            acc["persistence"] = acc["persistence"] + np.square(v["persistence"])
+    groups = {g: {"unit": v["unit"],
+                  "model": np.sqrt(v["model"] / used).tolist(),
+                  "persistence": np.sqrt(v["persistence"] / used).tolist()}
+              for g, v in pooled.items()} if used else {}
+    return {"horizons": sorted({int(h) for h in horizons}), "robots": used, "model": model,
+            "flights": flights, "groups": groups}
+
+
+__all__ = ["flight_phases", "horizon_errors", "mimic_similarity", "primitive_similarity",
+           "run_digest",
            "similarity_null"]
