@@ -341,6 +341,62 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                       "limit, no crash.")))
 
 
+HORIZONS = (1, 5, 10, 20)
+"""Steps at which the horizon-error table scores the learned models (20 = the planner's H)."""
+
+
+def _horizon_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    """Where the yaw is lost: each limit-study run's last model, rolled out open loop on its
+    own last flights and on its oracle's (:func:`ionocraft.analysis.mbrl_runs.horizon_errors`),
+    beside persistence."""
+    from ionocraft.analysis.mbrl_runs import horizon_errors
+    from ionocraft.runs import RunLayout
+    from ionocraft.runtime.store import UnitStore
+
+    body, flat = [], []
+    store = UnitStore(out)
+    for k, r in sorted(res.items()):
+        trials = r.get("trials", []) if k.startswith("mbrl/") else []
+        if not trials or not str(trials[0]["reward"]).startswith("progress"):
+            continue
+        run_dir = store.work_path(k)
+        layout = RunLayout(run_dir)
+        if not (layout.models_dir / "last.json").is_file():
+            continue
+        sources = ["trial"] + (["oracle"] if layout.reference_flights("oracle").is_file()
+                               else [])
+        for src in sources:
+            try:
+                e = horizon_errors(run_dir, src, horizons=HORIZONS)
+            except (OSError, ValueError):
+                continue
+            g = e["groups"].get("angles")
+            if not g or not e["robots"]:
+                continue
+            name = "its own last trial" if src == "trial" else "its oracle MPC's flights"
+            body.append([k.removeprefix("mbrl/"), name, str(e["robots"])]
+                        + [f"{m:.1f} / {p:.1f}" for m, p in zip(g["model"], g["persistence"],
+                                                                strict=True)])
+            flat.append({"unit": k, "flights": src, "robots": e["robots"]}
+                        | {f"angles_model_k{h}_deg": m for h, m in zip(HORIZONS, g["model"],
+                                                                      strict=True)}
+                        | {f"angles_persistence_k{h}_deg": p
+                           for h, p in zip(HORIZONS, g["persistence"], strict=True)})
+    if not body:
+        return
+    write_csv(out / "tables" / "yaw_limit_horizon_errors.csv", flat)
+    doc.add(Heading("Where the yaw is lost: the learned model over the horizon", 3))
+    doc.add(Table(["run", "flights scored", "robots"]
+                  + [f"k = {h}: model / persistence (deg)" for h in HORIZONS], body,
+                  caption="Each run's last learned model rolled out open loop k control "
+                          "steps with the flown forces, its own predictions fed back; RMSE "
+                          "of (psi, theta, phi) over every start of every flight, pooled "
+                          "over robots, beside persistence (x_(s+k) = x_s, the baseline a "
+                          "model must beat). Its oracle's flights are the loops the planner "
+                          "is trying to fly; a model worse than persistence there cannot "
+                          "plan them."))
+
+
 def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     doc.add(Heading("The yaw limit: how fast this robot can yaw"))
     rows = _rows(res)
@@ -369,6 +425,7 @@ def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) 
                        "1 ms substep; dotted squares: the windows. Yaw per period is the "
                        "loop's (sec-weighted) enclosed area."))
     _by_window(doc, rows, res, out)
+    _horizon_table(doc, res, out)
     _fractions(doc, rows, res, out)
 
 
