@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from ionocraft.analysis import yaw_limit as yl
+from ionocraft.control import yaw_limit as yl
 from ionocraft.control.periodic import PeriodicPattern, PeriodicPatternController
 from ionocraft.params import PAPER, PHI, PHYSICAL, PSI, THETA
 from ionocraft.robots import RobotBatch

@@ -16,7 +16,7 @@ import json
 import sys
 import time
 
-from ionocraft.analysis.yaw_limit import (
+from ionocraft.control.yaw_limit import (
     COLLECTIVES,
     DEFAULT_WINDOWS_DEG,
     ENFORCE_MODES,

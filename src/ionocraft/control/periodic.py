@@ -2,7 +2,7 @@
 
 A :class:`PeriodicPattern` is an open-loop force schedule: ``startup_N`` (S control steps
 from rest) followed by ``period_N`` (P control steps) repeated. It is what
-:func:`ionocraft.analysis.yaw_limit.yaw_limit` finds and verifies.
+:func:`ionocraft.control.yaw_limit.yaw_limit` finds and verifies.
 
 :class:`PeriodicPatternController` flies such a schedule with a PD loop on roll and pitch
 around the pattern's *nominal* attitude trajectory (the noise-free flight of the pattern):

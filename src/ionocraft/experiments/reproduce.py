@@ -130,7 +130,7 @@ class StabilisedConfig:
 
 @dataclass(frozen=True)
 class YawLimitConfig:
-    """The yaw limit (:mod:`ionocraft.analysis.yaw_limit`): one unit per preset x window x
+    """The yaw limit (:mod:`ionocraft.control.yaw_limit`): one unit per preset x window x
     collective x enforce mode; ``control_presets`` are also optimised with the window held
     only at control steps (the ``physical`` preset overshoots a lot between them)."""
 
@@ -143,7 +143,7 @@ class YawLimitConfig:
     noise_flights: int = 20
 
     def __post_init__(self) -> None:
-        from ionocraft.analysis.yaw_limit import COLLECTIVES
+        from ionocraft.control.yaw_limit import COLLECTIVES
 
         _check_presets(self.presets, "yaw_limit.presets")
         _check_presets(self.control_presets, "yaw_limit.control_presets")

@@ -57,13 +57,13 @@ def yaw_limit_unit(preset: str, window_deg: float, collective: str, enforce: str
                    maxiter: int, noise_flights: int, seed: int, workdir: Path) -> dict[str, Any]:
     """The yaw limit of one window: the verified optimal pattern and its loop.
 
-    Returns :meth:`ionocraft.analysis.yaw_limit.YawLimitResult.row` (wall time left out), the
+    Returns :meth:`ionocraft.control.yaw_limit.YawLimitResult.row` (wall time left out), the
     pattern's forces, and ``loop``: theta, phi (deg) at every substep of the last period of
     the verified flight, for the report's (theta, phi) figure.
     """
     import numpy as np
 
-    from ionocraft.analysis.yaw_limit import fly, yaw_limit
+    from ionocraft.control.yaw_limit import fly, yaw_limit
 
     r = yaw_limit(preset, window_deg, collective, enforce=enforce, starts=starts,
                   maxiter=maxiter, noise_flights=noise_flights, seed=seed)

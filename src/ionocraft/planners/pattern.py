@@ -1,7 +1,7 @@
 """Shooting over one periodic force pattern: every phase, several amplitudes.
 
 The candidates are not random: they are the periodic pattern that attains the yaw limit of a
-window (:func:`ionocraft.analysis.yaw_limit.yaw_limit`, one period of P control steps),
+window (:func:`ionocraft.control.yaw_limit.yaw_limit`, one period of P control steps),
 started at each of its P phases and with its differential thrust scaled by each of the
 ``scales``, H steps long. For thruster pairs A = (1, 3), B = (2, 4) with pair means
 m_A = (F_1 + F_3) / 2 (N) at pattern step j, a candidate of phase k and scale s is
@@ -38,7 +38,7 @@ def limit_pattern(preset: str, window_deg: float, collective: str,
                   force_range: tuple[float, float] | None = None) -> np.ndarray:
     """One period (P, 4) N of the yaw-limit pattern of ``window_deg`` (window at every
     substep, one optimiser start; cached per process)."""
-    from ionocraft.analysis.yaw_limit import yaw_limit
+    from ionocraft.control.yaw_limit import yaw_limit
 
     r = yaw_limit(preset, window_deg, collective, starts=1,
                   force_range=force_range if force_range is not None else "planner")
