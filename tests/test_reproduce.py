@@ -66,7 +66,8 @@ def test_packaged_config_and_quick_profile():
     three_seeds = {f"mbrl/{run}/{c}/seed{s}" for run in ("full_state", "grey_box",
                                                           "limit_pattern_L20",
                                                           "limit_pattern_L10",
-                                                          "limit_pattern_grey_L20")
+                                                          "limit_pattern_grey_L20",
+                                                          "limit_pattern_grey_L10")
                    for c in ("nominal", "variation") for s in range(3)}
     assert extra == {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
