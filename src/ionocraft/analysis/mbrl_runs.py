@@ -209,7 +209,8 @@ def horizon_errors(run_dir: str | Path, flights: str = "trial", *, model: str = 
     with
     :func:`ionocraft.models.logs.multistep_errors` (own predictions fed back, the flown forces),
     and the squared errors are pooled over robots. Returns ``{"horizons", "robots",
-    "groups": {name: {"unit", "model", "persistence"}}}``, RMSE per k in deg (angles), deg/s
+    "groups": {name: {"unit", "model", "persistence", "per_state": {state: model RMSE per
+    k}}}}``, RMSE per k in deg (angles), deg/s
     (rates); "persistence" predicts x_(s+k) = x_s, the baseline a model has to beat.
     """
     from ionocraft.models import load_dynamics
@@ -235,12 +236,17 @@ def horizon_errors(run_dir: str | Path, flights: str = "trial", *, model: str = 
         e = multistep_errors(dyn, [log], horizons, robot=r)
         used += 1
         for g, v in e["groups"].items():
-            acc = pooled.setdefault(g, {"unit": v["unit"], "model": 0.0, "persistence": 0.0})
+            acc = pooled.setdefault(g, {"unit": v["unit"], "model": 0.0, "persistence": 0.0,
+                                        "per_state": {}})
             acc["model"] = acc["model"] + np.square(v["model"])
             acc["persistence"] = acc["persistence"] + np.square(v["persistence"])
+            for name, errs in v["per_state"].items():
+                acc["per_state"][name] = acc["per_state"].get(name, 0.0) + np.square(errs)
     groups = {g: {"unit": v["unit"],
                   "model": np.sqrt(v["model"] / used).tolist(),
-                  "persistence": np.sqrt(v["persistence"] / used).tolist()}
+                  "persistence": np.sqrt(v["persistence"] / used).tolist(),
+                  "per_state": {n: np.sqrt(q / used).tolist()
+                                for n, q in v["per_state"].items()}}
               for g, v in pooled.items()} if used else {}
     return {"horizons": sorted({int(h) for h in horizons}), "robots": used, "model": model,
             "flights": flights, "groups": groups}

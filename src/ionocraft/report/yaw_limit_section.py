@@ -348,13 +348,14 @@ HORIZONS = (1, 5, 10, 20)
 def _horizon_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     """Where the yaw is lost: each limit-study run's last model, rolled out open loop on its
     own last flights and on its oracle's (:func:`ionocraft.analysis.mbrl_runs.horizon_errors`),
-    beside persistence."""
+    beside persistence and the noise floor."""
     from ionocraft.analysis.mbrl_runs import horizon_errors
-    from ionocraft.runs import RunLayout
+    from ionocraft.runs import RunLayout, load_config
     from ionocraft.runtime.store import UnitStore
 
     body, flat = [], []
     store = UnitStore(out)
+    sigma = None
     for k, r in sorted(res.items()):
         trials = r.get("trials", []) if k.startswith("mbrl/") else []
         if not trials or not str(trials[0]["reward"]).startswith("progress"):
@@ -363,6 +364,10 @@ def _horizon_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> 
         layout = RunLayout(run_dir)
         if not (layout.models_dir / "last.json").is_file():
             continue
+        try:
+            sigma = load_config(layout.config).params.noise_std
+        except (OSError, ValueError):
+            pass
         sources = ["trial"] + (["oracle"] if layout.reference_flights("oracle").is_file()
                                else [])
         for src in sources:
@@ -371,30 +376,39 @@ def _horizon_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> 
             except (OSError, ValueError):
                 continue
             g = e["groups"].get("angles")
-            if not g or not e["robots"]:
+            if not g or not e["robots"] or "psi" not in g["per_state"]:
                 continue
+            psi = g["per_state"]["psi"]
             name = "its own last trial" if src == "trial" else "its oracle MPC's flights"
             body.append([k.removeprefix("mbrl/"), name, str(e["robots"])]
-                        + [f"{m:.1f} / {p:.1f}" for m, p in zip(g["model"], g["persistence"],
-                                                                strict=True)])
+                        + [f"{m:.1f}" for m in psi]
+                        + [f"{g['model'][-1]:.1f} / {g['persistence'][-1]:.1f}"])
             flat.append({"unit": k, "flights": src, "robots": e["robots"]}
+                        | {f"psi_model_k{h}_deg": m for h, m in zip(HORIZONS, psi, strict=True)}
                         | {f"angles_model_k{h}_deg": m for h, m in zip(HORIZONS, g["model"],
                                                                       strict=True)}
                         | {f"angles_persistence_k{h}_deg": p
                            for h, p in zip(HORIZONS, g["persistence"], strict=True)})
     if not body:
         return
+    if sigma:
+        body.append(["noise floor", "sigma sqrt(k)", "-"]
+                    + [f"{math.degrees(sigma * math.sqrt(h)):.1f}" for h in HORIZONS] + ["-"])
     write_csv(out / "tables" / "yaw_limit_horizon_errors.csv", flat)
     doc.add(Heading("Where the yaw is lost: the learned model over the horizon", 3))
     doc.add(Table(["run", "flights scored", "robots"]
-                  + [f"k = {h}: model / persistence (deg)" for h in HORIZONS], body,
+                  + [f"psi error, k = {h} (deg)" for h in HORIZONS]
+                  + [f"psi, theta, phi at k = {HORIZONS[-1]}: model / persistence (deg)"],
+                  body,
                   caption="Each run's last learned model rolled out open loop k control "
                           "steps with the flown forces, its own predictions fed back; RMSE "
-                          "of (psi, theta, phi) over every start of every flight, pooled "
-                          "over robots, beside persistence (x_(s+k) = x_s, the baseline a "
-                          "model must beat). Its oracle's flights are the loops the planner "
-                          "is trying to fly; a model worse than persistence there cannot "
-                          "plan them."))
+                          "over every start of every flight, pooled over robots. Persistence "
+                          "predicts x_(s+k) = x_s. The noise floor is the RMSE of the state "
+                          "noise itself over k steps (it is added to every state every "
+                          "step, so no model can predict it). Its oracle's flights are the "
+                          "loops the planner is trying to fly: a yaw error over the horizon "
+                          "larger than the yaw the loop makes in that time (the limit times "
+                          "k dt) cannot rank the candidates."))
 
 
 def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
