@@ -259,6 +259,44 @@ def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                           "rest; MBRL flights fly under the preset's noise."))
 
 
+def _color(controller: str) -> str:
+    """One colour per kind of controller in the fractions figure."""
+    for key, color in (("(null)", "0.6"), ("learned", "C0"), ("oracle", "C1"),
+                       ("stabilised", "C4"), ("limit", "C2")):
+        if key in controller:
+            return color
+    return "C7"
+
+
+def _plot_fractions(flat: list[dict[str, Any]], path: Path) -> Path:
+    """Horizontal bars: fraction of the limit per controller, one panel per window."""
+    keys = list(dict.fromkeys((r["preset"], r["window_deg"]) for r in flat))
+    counts = [sum(1 for r in flat if (r["preset"], r["window_deg"]) == k) for k in keys]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(8.5, sum(0.9 + 0.3 * n for n in counts)),
+                             gridspec_kw={"height_ratios": counts},
+                             constrained_layout=True, squeeze=False)
+    for ax, (preset, w) in zip(axes[:, 0], keys, strict=True):
+        sel = [r for r in flat if (r["preset"], r["window_deg"]) == (preset, w)]
+        y = np.arange(len(sel))[::-1]
+        frac = [100 * r["fraction_of_limit"] for r in sel]
+        crashed = [bool(r["crash_rate"]) for r in sel]
+        colors = [_color(r["controller"]) for r in sel]
+        ax.barh(y, frac, color=colors)
+        for yi, f, c in zip(y, frac, crashed, strict=True):
+            if c:
+                ax.barh(yi, f, color="none", edgecolor="k", hatch="//", lw=0)
+        ax.set_yticks(y, [f"{r['controller']} ({r['condition']})" for r in sel], fontsize=6)
+        ax.axvline(80, ls="--", color="k", lw=0.8)
+        ax.set_xlim(min(0.0, min(frac) - 5), max(130.0, max(frac) + 5))
+        ax.set_title(f"{preset} preset, window {w:g} deg", fontsize=9)
+        ax.set_xlabel("fraction of the limit (%)", fontsize=8)
+        ax.grid(alpha=0.3, axis="x")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
 def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[str, Any]],
                out: Path) -> None:
     """Issue table: per window and condition the limit, the limit pattern with feedback
@@ -323,6 +361,7 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
     if not body:
         return
     write_csv(out / "tables" / "yaw_limit_by_window.csv", flat)
+    fig = _plot_fractions(flat, out / "figures" / "yaw_limit_fractions.png")
     doc.add(Heading("Learned control against the limit, by window", 3))
     doc.add(Table(["preset, window (deg)", "condition", "controller", "seeds",
                    "yaw (deg/s)", "fraction of the limit", "crashed", "max angle (deg)"],
@@ -339,6 +378,9 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                       "noise integrates, and nothing can torque yaw back), so unsigned "
                       "numbers there include that drift. Aim: learned, >= 80 % of the "
                       "limit, no crash.")))
+    doc.add(Figure(fig, "Each controller as a fraction of the limit of the window, per "
+                        "window and condition (bars; hatched: some flights crashed). The "
+                        "dashed line is the aim, 80 %."))
 
 
 HORIZONS = (1, 5, 10, 20)
