@@ -21,7 +21,8 @@ MODULES = [
     "ionocraft", "ionocraft.env", "ionocraft.params", "ionocraft.dynamics", "ionocraft.sim",
     "ionocraft.robots", "ionocraft.rewards", "ionocraft.planners", "ionocraft.models",
     "ionocraft.models.logs", "ionocraft.mbrl", "ionocraft.seeding", "ionocraft.runs",
-    "ionocraft.control", "ionocraft.analysis.controllability", "ionocraft.analysis.lie",
+    "ionocraft.control", "ionocraft.control.yaw_limit", "ionocraft.analysis.controllability",
+    "ionocraft.analysis.lie",
     "ionocraft.analysis.oscillation", "ionocraft.analysis.mbrl_runs", "ionocraft.report.plots",
 ]
 OUT = Path(__file__).with_name("api.md")

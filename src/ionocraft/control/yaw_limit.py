@@ -1394,3 +1394,10 @@ def yaw_limit_rows(preset: str = "paper", windows: tuple[float, ...] = DEFAULT_W
                 d["pattern"] = r.pattern.to_dict()
                 rows.append(d)
     return rows
+
+
+__all__ = ["COLLECTIVES", "DEFAULT_WINDOWS_DEG", "ENFORCE_MODES", "FORCE_RANGES", "Actuation",
+           "YawLimitResult", "actuation_for", "candidate_periods", "continuous_constant", "fly",
+           "forces_from_differentials", "loop_stats", "predicted_rate", "project_differentials",
+           "robustness", "rollout_torch", "small_angle_optimum", "small_angle_rate",
+           "yaw_limit", "yaw_limit_rows"]
