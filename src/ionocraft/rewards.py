@@ -88,18 +88,14 @@ def yaw_reward(x: Any, u: Any = None) -> Any:
 REWARDS: dict[str, Reward] = {"sliding_sq": sliding_sq_reward, "sliding": sliding_mode_reward,
                               "naive": naive_reward, "yaw": yaw_reward,
                               "progress": progress_reward}
-_WINDOWED: dict[str, Callable[..., Any]] = {"sliding_sq": sliding_sq_reward,
-                                            "sliding": sliding_mode_reward,
-                                            "progress": progress_reward}
-WINDOW_REWARDS = tuple(_WINDOWED)
+WINDOW_REWARDS = ("sliding_sq", "sliding", "progress")
 """Rewards with an attitude window eta, set by ``NAME@DEG``."""
+_WINDOWED: dict[str, Callable[..., Any]] = {k: REWARDS[k] for k in WINDOW_REWARDS}
 
 
-def get_reward(reward: str | Reward) -> Reward:
-    """A reward function by name (a key of :data:`REWARDS`, or ``NAME@DEG`` for a window
-    reward of :data:`WINDOW_REWARDS` with window DEG degrees) or the callable itself."""
-    if callable(reward):
-        return reward
+def parse_reward(reward: str) -> tuple[str, float | None]:
+    """``NAME`` or ``NAME@DEG`` -> (NAME, DEG or None), checked: NAME a key of
+    :data:`REWARDS`, ``@DEG`` only for :data:`WINDOW_REWARDS`, 0 < DEG < 90."""
     if not isinstance(reward, str):
         raise ValueError(f"reward must be a name or a callable, got {reward!r}")
     name, at, arg = reward.partition("@")
@@ -107,7 +103,7 @@ def get_reward(reward: str | Reward) -> Reward:
         raise ValueError(f"unknown reward {reward!r}; choose from {sorted(REWARDS)} (window "
                          f"rewards {list(WINDOW_REWARDS)} also as NAME@DEG)")
     if not at:
-        return REWARDS[name]
+        return name, None
     if name not in WINDOW_REWARDS:
         raise ValueError(f"reward {name!r} has no attitude window: NAME@DEG works for "
                          f"{list(WINDOW_REWARDS)}")
@@ -117,6 +113,26 @@ def get_reward(reward: str | Reward) -> Reward:
         deg = math.nan
     if not (math.isfinite(deg) and 0 < deg < 90):
         raise ValueError(f"reward {reward!r}: the window must be degrees in (0, 90), got {arg!r}")
+    return name, deg
+
+
+def reward_window_deg(reward: str) -> float | None:
+    """The attitude window (deg) of a window reward name (``progress@20`` -> 20, a window
+    reward without ``@`` -> the default 10 deg); None for the other rewards."""
+    name, deg = parse_reward(reward)
+    if name not in WINDOW_REWARDS:
+        return None
+    return deg if deg is not None else math.degrees(DEFAULT_ETA_RAD)
+
+
+def get_reward(reward: str | Reward) -> Reward:
+    """A reward function by name (a key of :data:`REWARDS`, or ``NAME@DEG`` for a window
+    reward of :data:`WINDOW_REWARDS` with window DEG degrees) or the callable itself."""
+    if callable(reward):
+        return reward
+    name, deg = parse_reward(reward)
+    if deg is None:
+        return REWARDS[name]
     return functools.partial(_WINDOWED[name], eta_rad=math.radians(deg))
 
 

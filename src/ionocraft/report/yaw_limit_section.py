@@ -25,6 +25,7 @@ import numpy as np
 
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.plots import plt
+from ionocraft.rewards import reward_window_deg
 from ionocraft.runs import write_csv
 
 PREFIX = "yaw_limit/"
@@ -151,17 +152,6 @@ def _plot_loops(rows: list[dict[str, Any]], path: Path) -> Path:
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
-
-
-def reward_window_deg(reward: str) -> float | None:
-    """The attitude window (deg) of a window reward name (``progress@20`` -> 20, the window
-    rewards without ``@`` -> their default 10 deg); None for the others."""
-    from ionocraft.rewards import DEFAULT_ETA_RAD, WINDOW_REWARDS
-
-    name, at, arg = str(reward).partition("@")
-    if name not in WINDOW_REWARDS:
-        return None
-    return float(arg) if at else math.degrees(DEFAULT_ETA_RAD)
 
 
 def _flown(sel: list[dict[str, Any]], t_full: float, signed: bool) -> dict[str, float]:
