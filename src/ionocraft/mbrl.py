@@ -53,6 +53,7 @@ from ionocraft.params import N_ACTIONS, N_STATES, PHI, THETA, IonocraftParams, g
 from ionocraft.planners import (
     CEM,
     MPPI,
+    PLANNERS,
     ConstrainedShooting,
     PatternShooting,
     RandomShooting,
@@ -72,7 +73,7 @@ CONDITIONS: dict[str, tuple[bool, bool]] = {
 }
 """condition -> (inertia variation, random initial roll/pitch)."""
 
-PLANNER_NAMES = ("random", "constrained", "cem", "mppi", "pattern")
+PLANNER_NAMES = tuple(PLANNERS)
 DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500, "pattern": 0}
 """Candidates per iteration when a :class:`PlannerConfig` names none (CEM: 5 iterations x
 100, about random shooting's 500 per step; pattern: 0, its P phases x scales); Python, config
@@ -119,8 +120,7 @@ class PlannerConfig:
 
     @staticmethod
     def planner_class(name: str) -> type[Any]:
-        return {"random": RandomShooting, "constrained": ConstrainedShooting, "cem": CEM,
-                "mppi": MPPI, "pattern": PatternShooting}[name]
+        return PLANNERS[name]
 
     @classmethod
     def option_defaults(cls, name: str) -> dict[str, Any]:
