@@ -27,11 +27,26 @@ class ConfigError(ValueError):
     """A configuration key is unknown, has the wrong type or an impossible value."""
 
 
-def _check(value: Any, tp: Any, key: str) -> Any:
+def _typed(value: Any, tp: Any, key: str, parse: bool) -> Any:
+    """``value`` checked against the type annotation ``tp``; the one type check behind
+    :func:`from_dict` and :func:`check_value`.
+
+    ``parse=True``: data parsed from TOML / JSON, returned converted (a table becomes its
+    dataclass, a list a tuple where ``tp`` says tuple, an integer a float where ``tp`` says
+    float); only Python's own scalar types pass. ``parse=False``: an object made in code,
+    returned as it is; NumPy scalars pass, a nested dataclass must be an instance of it.
+    In both, ``int`` rejects booleans and ``float`` accepts integers.
+    """
+    import numbers
+
     origin = get_origin(tp)
     if tp is Any:
         return value
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if not parse:
+            if not isinstance(value, tp):
+                raise ConfigError(f"{key}: expected a {tp.__name__}, got {_describe(value)}")
+            return value
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
         return from_dict(tp, value, prefix=key)
@@ -43,7 +58,7 @@ def _check(value: Any, tp: Any, key: str) -> Any:
                     return None
                 continue
             try:
-                return _check(value, option, key)
+                return _typed(value, option, key, parse)
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if errors else f"{key}: unexpected value {value!r}")
@@ -53,37 +68,51 @@ def _check(value: Any, tp: Any, key: str) -> Any:
         return value
     if origin is dict or tp is dict:
         if not isinstance(value, dict):
-            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+            got = type(value).__name__ if parse else _describe(value)
+            raise ConfigError(f"{key}: expected a table, got {got}")
         args = get_args(tp)
         item = args[1] if len(args) == 2 else Any
-        return {k: _check(v, item, f"{key}.{k}") for k, v in value.items()}
-    if origin in (list, tuple):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ConfigError(f"{key}: keys must be strings, got {k!r}")
+            out[k] = _typed(v, item, f"{key}.{k}", parse)
+        return out if parse else value
+    if origin in (list, tuple) or tp in (list, tuple):
         if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: expected a list, got {type(value).__name__}")
+            got = type(value).__name__ if parse else _describe(value)
+            raise ConfigError(f"{key}: expected a list, got {got}")
         args = get_args(tp)
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
                 raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
-            return tuple(_check(v, a, f"{key}[{i}]") for i, (v, a) in
-                         enumerate(zip(value, args, strict=True)))
-        item = args[0] if args else Any
-        checked = [_check(v, item, f"{key}[{i}]") for i, v in enumerate(value)]
-        return tuple(checked) if origin is tuple else checked
+            items = [_typed(v, a, f"{key}[{i}]", parse)
+                     for i, (v, a) in enumerate(zip(value, args, strict=True))]
+        else:
+            item = args[0] if args else Any
+            items = [_typed(v, item, f"{key}[{i}]", parse) for i, v in enumerate(value)]
+        if not parse:
+            return value
+        return tuple(items) if (origin is tuple or tp is tuple) else items
+    # scalars: parsed data holds Python's own types; objects made in code may hold NumPy's
+    bools: tuple[type, ...] = (bool,) if parse else (bool, _np_bool())
+    integral: Any = int if parse else numbers.Integral
+    real: Any = int | float if parse else numbers.Real
     if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true/false, got {value!r}")
+        if not isinstance(value, bools):
+            raise ConfigError(f"{key}: expected true/false, got {_describe(value)}")
         return value
     if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        if isinstance(value, bools) or not isinstance(value, integral):
+            raise ConfigError(f"{key}: expected an integer, got {_describe(value)}")
         return value
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        return float(value)
+        if isinstance(value, bools) or not isinstance(value, real):
+            raise ConfigError(f"{key}: expected a number, got {_describe(value)}")
+        return float(value) if parse else value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
+            raise ConfigError(f"{key}: expected a string, got {_describe(value)}")
         return value
     raise TypeError(f"unsupported config type {tp!r} for {key}")
 
@@ -101,7 +130,7 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     kwargs = {}
     for name, value in data.items():
         key = f"{prefix}.{name}" if prefix else name
-        kwargs[name] = _check(value, hints[name], key)
+        kwargs[name] = _typed(value, hints[name], key, parse=True)
     try:
         return cls(**kwargs)
     except ConfigError:
@@ -140,71 +169,7 @@ def check_value(value: Any, tp: Any, key: str) -> None:
     """Check an already-built value against a type annotation (no conversion): what
     :func:`from_dict` checks for parsed data, for objects made in code. ``int`` rejects
     booleans, ``float`` accepts integers, a nested dataclass must be an instance of it."""
-    import numbers
-
-    origin = get_origin(tp)
-    if tp is Any:
-        return
-    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-        if not isinstance(value, tp):
-            raise ConfigError(f"{key}: expected a {tp.__name__}, got {_describe(value)}")
-        return
-    if origin in (typing.Union, types.UnionType):
-        errors = []
-        for option in get_args(tp):
-            if option is type(None):
-                if value is None:
-                    return
-                continue
-            try:
-                check_value(value, option, key)
-                return
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if errors else f"{key}: unexpected value {value!r}")
-    if origin is Literal:
-        if value not in get_args(tp):
-            raise ConfigError(f"{key}: must be one of {list(get_args(tp))}, got {value!r}")
-        return
-    if origin is dict or tp is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{key}: expected a table, got {_describe(value)}")
-        args = get_args(tp)
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise ConfigError(f"{key}: keys must be strings, got {k!r}")
-            check_value(v, args[1] if len(args) == 2 else Any, f"{key}.{k}")
-        return
-    if origin in (list, tuple) or tp in (list, tuple):
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: expected a list, got {_describe(value)}")
-        args = get_args(tp)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(value) != len(args):
-                raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
-            for i, (v, a) in enumerate(zip(value, args, strict=True)):
-                check_value(v, a, f"{key}[{i}]")
-            return
-        for i, v in enumerate(value):
-            check_value(v, args[0] if args else Any, f"{key}[{i}]")
-        return
-    if tp is bool:
-        if not isinstance(value, bool | _np_bool()):
-            raise ConfigError(f"{key}: expected true/false, got {_describe(value)}")
-        return
-    if tp is int:
-        if isinstance(value, bool | _np_bool()) or not isinstance(value, numbers.Integral):
-            raise ConfigError(f"{key}: expected an integer, got {_describe(value)}")
-        return
-    if tp is float:
-        if isinstance(value, bool | _np_bool()) or not isinstance(value, numbers.Real):
-            raise ConfigError(f"{key}: expected a number, got {_describe(value)}")
-        return
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {_describe(value)}")
-        return
-    raise TypeError(f"unsupported config type {tp!r} for {key}")
+    _typed(value, tp, key, parse=False)
 
 
 def _np_bool() -> type:

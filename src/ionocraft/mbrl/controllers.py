@@ -1,0 +1,152 @@
+"""Controllers that the MBRL flights use: ``act(states (k, 12), index (k,)) -> forces
+(k, 4)`` for the k robots still flying (the :class:`ionocraft.rollout.Policy` protocol)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ionocraft.mbrl.config import MBRLConfig
+from ionocraft.params import N_ACTIONS, N_STATES
+from ionocraft.planners import CEM, MPPI, ConstrainedShooting, PatternShooting, RandomShooting
+
+
+class Controller:
+    """``act(states (k, 12), index (k,)) -> forces (k, 4)`` for the k robots still flying."""
+
+    name = "controller"
+
+    def reset(self, index: NDArray[np.int64] | None = None) -> None:
+        pass
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        raise NotImplementedError
+
+    def choices(self) -> NDArray[np.int64] | None:
+        """Index of the primitive chosen at the last step (constrained planner), else None."""
+        return None
+
+
+class RandomController(Controller):
+    """Each thruster U(low, high) every step, from each robot's own generator."""
+
+    name = "random"
+
+    def __init__(self, low: float, high: float, rngs: Sequence[np.random.Generator]) -> None:
+        self.low, self.high, self.rngs = low, high, list(rngs)
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return np.stack([self.rngs[int(r)].uniform(self.low, self.high, N_ACTIONS)
+                         for r in index]) if len(index) else np.zeros((0, N_ACTIONS))
+
+
+class ConstantController(Controller):
+    """The same forces for every robot and step (hover: m g / 4 per thruster)."""
+
+    def __init__(self, forces: Sequence[float], name: str = "hover") -> None:
+        self.forces = np.asarray(forces, dtype=float).reshape(N_ACTIONS)
+        self.name = name
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return np.repeat(self.forces[None], len(index), axis=0)
+
+
+class SubsetController(Controller):
+    """Flies some of a controller's robots: local robot i is robot ``members[i]`` of ``ctrl``
+    (re-flown flights plan with the full run's model and generators)."""
+
+    def __init__(self, ctrl: Controller,
+                 members: Sequence[int] | NDArray[np.integer[Any]]) -> None:
+        self.ctrl = ctrl
+        self.members = np.asarray(members, dtype=np.int64)
+        self.name = ctrl.name
+
+    def reset(self, index: NDArray[np.int64] | None = None) -> None:
+        self.ctrl.reset()
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return self.ctrl.act(states, self.members[np.asarray(index, dtype=np.int64)])
+
+    def choices(self) -> NDArray[np.int64] | None:
+        return self.ctrl.choices()
+
+
+class PlannerController(Controller):
+    """A planner of :mod:`ionocraft.planners` as a controller."""
+
+    name = "mpc"
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
+
+    def reset(self, index: NDArray[np.int64] | None = None) -> None:
+        self.planner.reset()
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        return np.asarray(self.planner.plan(states, index), dtype=float)
+
+    def choices(self) -> NDArray[np.int64] | None:
+        return getattr(self.planner, "last_choice", None)
+
+
+class OpenLoopController(Controller):
+    """An open-loop controller with ``reset()`` and ``act(states (B, 12)) -> (B, 4)`` that
+    acts on all robots in step (e.g. ``LieBracketController``)."""
+
+    def __init__(self, ctrl: Any, n_robots: int, name: str = "lie_bracket") -> None:
+        self.ctrl, self.n_robots, self.name = ctrl, n_robots, name
+
+    def reset(self, index: NDArray[np.int64] | None = None) -> None:
+        self.ctrl.reset()
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        u = np.asarray(self.ctrl.act(np.zeros((self.n_robots, N_STATES))), dtype=float)
+        return u[np.asarray(index, dtype=np.int64)]
+
+
+def primitive_set(name: str = "published") -> dict[str, Sequence[float]]:
+    """The Lie-bracket primitive set (``ionocraft.control.lie_bracket.PRIMITIVE_SETS``)."""
+    from ionocraft.control.lie_bracket import PRIMITIVE_SETS
+
+    try:
+        return dict(PRIMITIVE_SETS[name])
+    except KeyError:
+        raise ValueError(f"unknown primitive set {name!r}; choose from "
+                         f"{sorted(PRIMITIVE_SETS)}") from None
+
+
+def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Generator]) -> Any:
+    """The configured planner over ``model`` (learned or true dynamics)."""
+    pc = config.planner
+    lo, hi = config.force_range_N
+    common: dict[str, Any] = {"horizon": pc.horizon, "rng": list(generators),
+                              "device": config.device if not config.oracle else "cpu"}
+    opts = dict(pc.options)
+    if pc.name == "random":
+        return RandomShooting(model, config.reward, n_candidates=pc.n_candidates, low=lo,
+                              high=hi, **common, **opts)
+    if pc.name == "constrained":
+        return ConstrainedShooting(model, config.reward, primitives=primitive_set(pc.primitives),
+                                   n_candidates=pc.n_candidates or None, **common, **opts)
+    if pc.name == "pattern":
+        return PatternShooting(model, config.reward, preset=config.preset, low=lo, high=hi,
+                               **common, **opts)
+    cls = CEM if pc.name == "cem" else MPPI
+    return cls(model, config.reward, n_candidates=pc.n_candidates, low=lo, high=hi, **common,
+               **opts)

@@ -1,0 +1,91 @@
+"""Reference controllers flown on a run's robots with its start states and noise streams
+(common random numbers): hover, level, random, Lie bracket, oracle MPC."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from ionocraft.mbrl.config import MBRLConfig
+from ionocraft.mbrl.controllers import (
+    ConstantController,
+    Controller,
+    OpenLoopController,
+    PlannerController,
+    RandomController,
+    make_planner,
+)
+from ionocraft.mbrl.streams import ACTION_STREAM, NOISE_STREAM, build_robots, initial_state_batch
+from ionocraft.mbrl.trial import Flights, fly
+from ionocraft.params import PHI, THETA
+from ionocraft.planners import RandomShooting, TrueDynamics
+from ionocraft.robots import RobotBatch
+from ionocraft.seeding import np_rng, torch_generator
+
+
+def level_reward(x: Any, u: Any = None) -> Any:
+    """-(theta^2 + phi^2): keep level, no interest in yaw (the ``level`` null baseline)."""
+    return -(x[..., THETA] * x[..., THETA] + x[..., PHI] * x[..., PHI])
+
+
+def reference_controller(kind: str, config: MBRLConfig, trial: int,
+                         batch: RobotBatch) -> Controller:
+    """``hover`` (m g / 4 each thruster), ``level`` (random shooting over the true simulator
+    with the yaw-blind reward -(theta^2 + phi^2): the yaw that noise alone produces on a robot
+    that is kept level and does not crash), ``random``, ``lie_bracket`` (eps 0.08 s, published
+    primitives), ``oracle`` (the configured planner and reward over the true simulator)."""
+    params = config.params
+    ids = range(len(batch))
+    lo, hi = config.force_range_N
+    if kind == "hover":
+        return ConstantController([params.hover_force_N] * 4, "hover")
+    if kind == "random":
+        return RandomController(lo, hi, [np_rng(config.seed, r, trial, ACTION_STREAM) for r in ids])
+    if kind == "lie_bracket":
+        from ionocraft.control.lie_bracket import LieBracketController
+
+        lb = LieBracketController(eps_s=0.08, primitive_set="published",
+                                  control_dt_s=params.control_dt_s)
+        return OpenLoopController(lb, len(batch), "lie_bracket")
+    if kind == "oracle":
+        gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in ids]
+        return PlannerController(make_planner(config.with_(oracle=True),
+                                              TrueDynamics(params, batch), gens))
+    if kind == "level":
+        gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in ids]
+        return PlannerController(RandomShooting(
+            TrueDynamics(params, batch), level_reward, horizon=config.planner.horizon,
+            n_candidates=500, low=lo, high=hi, rng=gens))
+    raise ValueError(f"unknown reference {kind!r}; choose from {REFERENCES}")
+
+
+REFERENCES = ("hover", "level", "random", "lie_bracket", "oracle")
+
+
+def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *,
+                  noise: bool = True) -> tuple[list[dict[str, Any]], list[Flights]]:
+    """Fly a reference controller on the run's robots, with the start states and noise streams
+    of the given MPC trials (common random numbers). ``noise=False``: noise-free flights."""
+    params = config.params
+    batch = build_robots(config)
+    records: list[dict[str, Any]] = []
+    all_flights = []
+    for trial in trials:
+        x0 = initial_state_batch(config, trial)
+        rngs = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in range(config.n_robots)]
+        ctrl = reference_controller(kind, config, trial, batch)
+        fl = fly(ctrl, params, batch, x0, rngs if noise else None, config.max_steps,
+                 noise_std=None if noise else 0.0)
+        m = fl.metrics(config.max_steps)
+        for j in range(config.n_robots):
+            rec: dict[str, Any] = {"condition": config.condition, "seed": config.seed,
+                                   "trial": trial, "robot": j,
+                                   "controller": kind if noise else kind + "_noise_free",
+                                   "reward": config.reward}
+            rec.update({k: float(v[j]) for k, v in m.items()})
+            rec["crashed"] = bool(fl.crashed[j])
+            rec["steps"] = int(fl.steps[j])
+            rec["plan_ms"] = fl.plan_ms
+            records.append(rec)
+        all_flights.append(fl)
+    return records, all_flights

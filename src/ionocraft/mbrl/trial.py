@@ -1,0 +1,231 @@
+"""One MBRL trial for all robots (:func:`run_trial`: train, fly with the re-fly rule,
+record) and the whole run (:func:`run_mbrl`), read top to bottom."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ionocraft.mbrl.config import MBRLConfig
+from ionocraft.mbrl.controllers import (
+    Controller,
+    PlannerController,
+    RandomController,
+    SubsetController,
+    make_planner,
+)
+from ionocraft.mbrl.streams import (
+    ACTION_STREAM,
+    MODEL_STREAM,
+    NOISE_STREAM,
+    build_robots,
+    initial_state_batch,
+)
+from ionocraft.models import LearnedDynamics, Transitions, evaluate_nll, train_dynamics
+from ionocraft.params import IonocraftParams
+from ionocraft.planners import TrueDynamics
+from ionocraft.rewards import angle_jumps
+from ionocraft.robots import RobotBatch
+from ionocraft.rollout import Rollout, rollout
+from ionocraft.seeding import np_rng, torch_generator
+from ionocraft.sim import BatchSimulator
+
+Flights = Rollout
+"""R flights of one trial (:class:`ionocraft.rollout.Rollout`)."""
+
+
+def fly(controller: Controller, params: IonocraftParams, robots: RobotBatch,
+        x0: NDArray[np.float64], noise_rngs: Sequence[np.random.Generator] | None,
+        max_steps: int, noise_std: float | None = None) -> Rollout:
+    """Fly R robots together (one batch, one kernel call per step) until each stops.
+
+    Each robot's state noise comes from its own generator (``noise_rngs[r]``), so its flight
+    does not depend on the others'; the controller acts on all flying robots at once.
+    """
+    sigma = params.noise_std if noise_std is None else noise_std
+    sim = BatchSimulator(params, robots, noise_std=sigma,
+                         rng=None if noise_rngs is None else list(noise_rngs))
+    return rollout(controller, sim, x0, max_steps)
+
+
+# --------------------------------------------------------------------------- one trial
+@dataclass
+class TrialResult:
+    """Outputs of one trial (all robots): records, flights, the flown model (or None)."""
+
+    trial: int
+    records: list[dict[str, Any]]
+    flights: Flights
+    dynamics: LearnedDynamics | None
+    train_s: float
+
+
+def train_models(config: MBRLConfig, trial: int, data: Sequence[Transitions],
+                 robots: Sequence[int] | None = None) -> tuple[LearnedDynamics, float,
+                                                                NDArray[np.float64]]:
+    """Each robot's model for ``trial``, trained from scratch on its data (trials < trial):
+    (dynamics, seconds, held-out NLL per robot -- NaN without a holdout)."""
+    ids = list(range(config.n_robots) if robots is None else robots)
+    gens = [torch_generator(config.seed, r, trial, MODEL_STREAM) for r in ids]
+    t0 = time.perf_counter()
+    dyn, fit = train_dynamics(data, config.model, config.train, gens, device=config.device,
+                              control_dt_s=config.params.control_dt_s)
+    held = fit.holdout_nll if fit.holdout_nll is not None else np.full(len(ids), np.nan)
+    return dyn, time.perf_counter() - t0, held
+
+
+def _trial_controller(config: MBRLConfig, trial: int, ids: Sequence[int], model: Any,
+                      attempts: Sequence[int] | NDArray[np.integer[Any]]) -> Controller:
+    """Trial 0: random actions; later: the configured planner over ``model`` (robot j of the
+    model is run robot ``ids[j]``). Robot j's draws come from its ``attempts[j]`` streams."""
+    lo, hi = config.force_range_N
+    if trial == 0:
+        return RandomController(lo, hi, [np_rng(config.seed, r, 0, ACTION_STREAM, a)
+                                         for r, a in zip(ids, attempts, strict=True)])
+    gens = [torch_generator(config.seed, r, trial, ACTION_STREAM, a)
+            for r, a in zip(ids, attempts, strict=True)]
+    return PlannerController(make_planner(config, model, gens))
+
+
+def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBatch,
+              model: Any) -> tuple[Flights, NDArray[np.int64]]:
+    """Fly one trial of the robots ``ids``, with the re-fly rule (``refly_jump_deg``).
+
+    Returns the kept flights and, per robot, how many times its flight was flown again.
+    A re-flown robot gets fresh start-state, noise and action streams (``attempt`` k of
+    :func:`seed_sequence`), so whether and how a robot is re-flown does not depend on the
+    others.
+    """
+    params = config.params
+    n = len(ids)
+    steps = (config.random_steps or config.max_steps) if trial == 0 else config.max_steps
+    attempts = np.zeros(n, dtype=np.int64)
+    x0 = initial_state_batch(config, trial, ids)
+    noise = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in ids]
+    flights = fly(_trial_controller(config, trial, ids, model, attempts), params, batch, x0,
+                  noise, steps)
+    if not config.refly_jump_deg:
+        return flights, attempts
+    limit = np.radians(float(config.refly_jump_deg))
+    redo = np.flatnonzero(angle_jumps(flights.states, limit))
+    while redo.size:
+        redo = redo[attempts[redo] < config.refly_attempts]
+        if not redo.size:
+            break
+        attempts[redo] += 1
+        sub_ids = [ids[int(j)] for j in redo]
+        ctrl = SubsetController(_trial_controller(config, trial, ids, model, attempts), redo)
+        x0 = initial_state_batch(config, trial, sub_ids, attempts[redo])
+        noise = [np_rng(config.seed, ids[int(j)], trial, NOISE_STREAM, int(attempts[j]))
+                 for j in redo]
+        again = fly(ctrl, params, batch.subset(redo), x0, noise, steps)
+        flights = flights.with_rows(redo, again)
+        redo = redo[angle_jumps(again.states, limit)]
+    return flights, attempts
+
+
+def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
+              robots: Sequence[int] | None = None) -> TrialResult:
+    """One trial for the robots ``robots`` (default all): train (trial >= 1), fly, record.
+
+    Args:
+        config: the run.
+        trial: 0 = random actions; >= 1 = MPC with a model trained on ``data``.
+        data: per robot, all its transitions from trials 0..trial-1 (ignored for trial 0 and
+            for the oracle).
+        robots: robot ids (for units of work over a subset of the run's robots).
+    """
+    params = config.params
+    ids = list(range(config.n_robots) if robots is None else robots)
+    batch = build_robots(config, ids)
+    dyn: LearnedDynamics | None = None
+    train_s = 0.0
+    held = np.full(len(ids), np.nan)
+    model: Any = None
+    if trial > 0:
+        if config.oracle:
+            model = TrueDynamics(params, batch)
+        else:
+            dyn, train_s, held = train_models(config, trial, data, ids)
+            model = dyn
+    flights, reflown = fly_trial(config, trial, ids, batch, model)
+    metrics = flights.metrics(config.max_steps)
+    dt = params.control_dt_s
+    drop = config.train.drop_final_transition
+    new = [flights.transitions(j, drop) for j in range(len(ids))]
+    jumped = (angle_jumps(flights.states, np.radians(float(config.refly_jump_deg)))
+              if config.refly_jump_deg else np.zeros(len(ids), dtype=bool))
+    train_nll = test_nll = np.full(len(ids), np.nan)
+    if dyn is not None:
+        train_nll = evaluate_nll(dyn, data)
+        test_nll = evaluate_nll(dyn, new)
+    records = []
+    for j, r in enumerate(ids):
+        model_s = 0.0 if trial == 0 or config.oracle else len(data[j]) * dt
+        prior_s = len(data[j]) * dt if len(data) > j else 0.0
+        rec: dict[str, Any] = {
+            "condition": config.condition, "seed": config.seed, "trial": trial, "robot": r,
+            "controller": "random_actions" if trial == 0 else (
+                ("oracle_" if config.oracle else "mbrl_") + config.planner.name),
+            "reward": config.reward,
+        }
+        rec.update({k: float(v[j]) for k, v in metrics.items()})
+        rec["crashed"] = bool(flights.crashed[j])
+        rec["steps"] = int(flights.steps[j])
+        rec["model_data_s"] = model_s
+        rec["data_s"] = prior_s + len(new[j]) * dt
+        rec["train_nll"] = float(train_nll[j])
+        rec["test_nll"] = float(test_nll[j])
+        rec["holdout_nll"] = float(held[j])
+        rec["reflown"] = int(reflown[j])
+        rec["angle_jump"] = bool(jumped[j])
+        rec["plan_ms"] = flights.plan_ms
+        rec["train_s"] = train_s
+        rec["inertia_xx_scale"] = float(batch.inertia[j, 0, 0] / params.inertia[0, 0])
+        rec["inertia_yy_scale"] = float(batch.inertia[j, 1, 1] / params.inertia[1, 1])
+        records.append(rec)
+    return TrialResult(trial, records, flights, dyn, train_s)
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass
+class MBRLRun:
+    """All trials of a run: records (one dict per robot and trial) and flights per trial."""
+
+    config: MBRLConfig
+    records: list[dict[str, Any]] = field(default_factory=list)
+    flights: list[Flights] = field(default_factory=list)
+    data: list[Transitions] = field(default_factory=list)
+    dynamics: LearnedDynamics | None = None
+
+
+def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], None] | None
+             = None, start: MBRLRun | None = None) -> MBRLRun:
+    """Trial 0 (random) then ``n_trials`` MPC trials, retraining after every trial.
+
+    Args:
+        config: the run.
+        on_trial: called after each trial (write files, show progress).
+        start: a partial run to continue (its flights give the data; trials already in it are
+            not re-run).
+    """
+    run = start if start is not None else MBRLRun(config)
+    if not run.data:
+        run.data = [Transitions.empty() for _ in range(config.n_robots)]
+    done = len(run.flights)
+    for trial in range(done, config.n_trials + 1):
+        res = run_trial(config, trial, run.data)
+        run.records.extend(res.records)
+        run.flights.append(res.flights)
+        drop = config.train.drop_final_transition
+        run.data = [Transitions.concat([run.data[j], res.flights.transitions(j, drop)])
+                    for j in range(config.n_robots)]
+        run.dynamics = res.dynamics
+        if on_trial is not None:
+            on_trial(res, run)
+    return run
