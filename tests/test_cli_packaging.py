@@ -38,7 +38,12 @@ def test_every_help_shows_defaults_and_no_rest_markup():
     assert "(default: paper) (default" not in demo  # a default the help names is not repeated
     assert "-v, --verbose" in demo and "-q, --quiet" in demo
     mbrl = _help(["mbrl", "--help"])
-    assert "--horizon HORIZON     default: 5" in mbrl  # an option without help still shows it
+    flat = " ".join(mbrl.split())
+    # the sugar flags name the config key they set and its default, read from the dataclasses
+    assert "--horizon N planning horizon H (control steps) (sets planner.horizon; default: 5)" \
+        in flat
+    assert "(sets model.hidden; default: 250)" in flat and "--set KEY=VALUE" in flat
+    assert "(default: None)" not in flat
     assert "    ionocraft mbrl --preset paper" in mbrl  # examples keep their layout
 
 

@@ -5,6 +5,7 @@ issue 15 item 6 one by one -- through MBRLConfig.from_dict, the reproduce TOML a
 import dataclasses
 import json
 import math
+import re
 
 import pytest
 
@@ -233,3 +234,84 @@ def test_cli_probes_give_clean_errors(tmp_path, capsys):
         assert main([*base, *extra]) == 2, extra
         assert message in capsys.readouterr().err
     assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
+# ---- `ionocraft mbrl`: one configuration path (flags, --set) through MBRLConfig.from_dict --
+def _mbrl_args(argv):
+    from ionocraft.cli import build_parser
+
+    return build_parser().parse_args(["mbrl", *argv])
+
+
+def test_mbrl_cli_without_flags_is_the_dataclass_default():
+    from ionocraft.commands.mbrl import build_config
+
+    assert build_config(_mbrl_args([])) == MBRLConfig()
+
+
+def test_mbrl_cli_set_equals_python_and_flags():
+    from ionocraft.commands.mbrl import build_config
+
+    by_set = build_config(_mbrl_args(["--set", "planner.name=cem", "--set", "train.lr=0.002",
+                                      "--set", "planner.force_range_N=[0, 5e-4]",
+                                      "--set", "model.hidden=64", "--set", "seed=3"]))
+    assert by_set.planner == PlannerConfig("cem", force_range_N=(0.0, 5e-4))
+    assert by_set.planner.n_candidates == 100  # the same default as from Python
+    assert by_set.train.lr == 0.002 and by_set.model.hidden == 64 and by_set.seed == 3
+    assert by_set.model.activation == "flipped_swish"  # the rest of the profile kept
+    by_flags = build_config(_mbrl_args(["--planner", "cem", "--hidden", "64", "--seed", "3",
+                                        "--set", "train.lr=0.002",
+                                        "--set", "planner.force_range_N=[0, 5e-4]"]))
+    assert by_flags == by_set
+    # --set is applied after the flags
+    assert build_config(_mbrl_args(["--robots", "3", "--set", "n_robots=4"])).n_robots == 4
+
+
+def test_every_mbrl_flag_sets_the_key_it_names():
+    import dataclasses
+
+    from ionocraft.commands.mbrl import _FLAGS, _choices, _default, build_config
+
+    values = {int: 2, float: 0.5, str: None}
+    for flag, key, kind, _ in _FLAGS:
+        if key == "planner.options.iterations":
+            argv, cfg_key = ["--planner", "cem", flag, "2"], key
+        else:
+            value = values[kind]
+            if value is None:  # a name: the registry's other entry, or the default itself
+                choices = _choices(key) or [str(_default(key))]
+                value = next((c for c in choices if c != _default(key)), choices[0])
+            argv, cfg_key = [flag, str(value)], key
+        cfg = dataclasses.asdict(build_config(_mbrl_args(argv)))
+        node = cfg
+        for part in cfg_key.split("."):
+            node = node[part]
+        expect = values.get(kind) if kind is not str else argv[-1]
+        assert node == expect or (cfg_key == "planner.options.iterations" and node == 2), flag
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "planner.nme=cem"], r"unknown key\(s\) \['nme'\] in \[planner\]"),
+    (["--set", "seed=1.5"], "seed: expected an integer, got 1.5"),
+    (["--set", "model=3"], "model: expected a table"),
+    (["--set", "seed"], "--set must be KEY=VALUE, got 'seed'"),
+    (["--set", "train.lr=nan"], "train.lr"),
+    (["--planner", "random", "--iterations", "3"], r"unknown option\(s\) \['iterations'\]"),
+])
+def test_mbrl_cli_bad_set_names_the_key(argv, message, capsys):
+    from ionocraft.cli import main
+
+    assert main(["mbrl", *argv, "--print-config"]) == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_mbrl_print_config_round_trips(capsys):
+    import json
+
+    from ionocraft.cli import main
+
+    assert main(["mbrl", "--planner", "mppi", "--set", "model.ensemble=2", "--print-config"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    cfg = MBRLConfig.from_dict(printed)
+    assert cfg.planner.name == "mppi" and cfg.model.ensemble == 2
+    assert json.loads(json.dumps(cfg.to_dict())) == printed

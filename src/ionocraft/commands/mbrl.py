@@ -24,21 +24,100 @@ import json
 from pathlib import Path
 from typing import Any
 
+# Sugar flags: flag -> (the config key it sets, type, help). Their defaults and choices are
+# read from the configuration's dataclasses and registries (:func:`_default`, :func:`_choices`),
+# so the CLI cannot drift from Python; any other key is settable with --set KEY=VALUE.
+_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
+    ("--preset", "preset", str, "parameter preset"),
+    ("--condition", "condition", str, "nominal: nominal inertia, start at rest; variation: "
+     "I_xx, I_yy x U(0.85, 1.15) per robot and random initial roll/pitch; attitude: random "
+     "initial roll/pitch"),
+    ("--robots", "n_robots", int, "robots (agents) R"),
+    ("--trials", "n_trials", int, "MPC trials after the random trial 0"),
+    ("--steps", "max_steps", int, "control steps per trial (1000 = 10 s)"),
+    ("--planner", "planner.name", str, "sampling planner; pattern: the yaw-limit pattern at "
+     "every phase and amplitude (--planner-option window_deg=20, collective=\"hover\")"),
+    ("--horizon", "planner.horizon", int, "planning horizon H (control steps)"),
+    ("--candidates", "planner.n_candidates", int, "N candidates per iteration (unset: "
+     "the planner's: {candidates}; constrained: 0 = all P^H)"),
+    ("--iterations", "planner.options.iterations", int, "CEM / MPPI iterations"),
+    ("--profile", "profile", str, "model/training profile (published: 6 attitude states in "
+     "and out, the published training; full_state: 12-state MLP)"),
+    ("--refly-jump-deg", "refly_jump_deg", float, "re-fly a flight with a one-step "
+     "Euler-angle jump above this (deg; 0 = off; unset: 5 for the paper preset, the published "
+     "rule, off otherwise)"),
+    ("--ensemble", "model.ensemble", int, "ensemble members per robot"),
+    ("--propagation", "model.propagation", str, "ensemble propagation"),
+    ("--inputs", "model.inputs", str, "model inputs: all 12 states, theta/phi/omega "
+     "(attitude), or psi/theta/phi/omega (published)"),
+    ("--hidden", "model.hidden", int, "hidden width"),
+    ("--layers", "model.layers", int, "hidden layers"),
+    ("--epochs", "train.epochs", int, "training epochs"),
+    ("--angles", "model.angles", str, "Euler-angle change: learned (paper, black box) or "
+     "integrated from the predicted body rates (kinematic: grey box)"),
+    ("--seed", "seed", int, "root of every random stream"),
+    ("--noise-std", "noise_std", float, "state noise per control step (unset: the preset's; "
+     "0 = none)"),
+    ("--device", "device", str, "cpu or cuda[:n] (planning)"),
+)
+
+
+def _dest(key: str) -> str:
+    return "cfg__" + key.replace(".", "__")
+
+
+def _choices(key: str) -> list[str] | None:
+    """The registry a key's value must come from (the same the config checks against)."""
+    from ionocraft.mbrl import CONDITIONS, PLANNER_NAMES
+    from ionocraft.models.data import INPUT_SETS
+    from ionocraft.models.dynamics import ANGLE_MODES, PROPAGATIONS
+    from ionocraft.models.train import PROFILES
+    from ionocraft.params import PRESETS
+
+    return {"preset": sorted(PRESETS), "condition": list(CONDITIONS),
+            "planner.name": list(PLANNER_NAMES), "profile": sorted(PROFILES),
+            "model.propagation": list(PROPAGATIONS), "model.inputs": list(INPUT_SETS),
+            "model.angles": list(ANGLE_MODES)}.get(key)
+
+
+def _default(key: str) -> Any:
+    """A key's default as its dataclass declares it (model and train: the default
+    profile's); None where it has none or derives it when the config is made (then the
+    flag's help says how)."""
+    import dataclasses
+
+    from ionocraft.mbrl import MBRLConfig
+
+    head, _, rest = key.partition(".")
+    if head in ("model", "train"):
+        return getattr(getattr(MBRLConfig(), head), rest)
+    cls: Any = MBRLConfig
+    for part in key.split("."):
+        found = {f.name: f for f in dataclasses.fields(cls)}.get(part) if cls else None
+        if found is None:
+            return None
+        if found.default is not dataclasses.MISSING:
+            value: Any = found.default
+        else:
+            value = found.default_factory()  # type: ignore[misc,operator]
+        cls = type(value) if dataclasses.is_dataclass(value) else None
+    return value
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mbrl", help="model-based RL trials (probabilistic models + sampling MPC)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
-    p.add_argument("--condition", default="nominal", choices=["nominal", "variation", "attitude"])
-    p.add_argument("--robots", type=int, default=25, help="robots (agents) R (default 25)")
-    p.add_argument("--trials", type=int, default=10, help="MPC trials after trial 0 (default 10)")
-    p.add_argument("--steps", type=int, default=1000, help="control steps per trial (1000)")
-    p.add_argument("--planner", default="random", choices=["random", "constrained", "cem",
-                                                          "mppi", "pattern"],
-                   help="default: random; pattern: the yaw-limit pattern at every phase and "
-                        "amplitude (--planner-option window_deg=20, collective=\"hover\")")
-    from ionocraft.models.train import PROFILES
+    from ionocraft.mbrl import DEFAULT_CANDIDATES
     from ionocraft.rewards import REWARDS, get_reward
+
+    candidates = ", ".join(f"{k} {v}" for k, v in DEFAULT_CANDIDATES.items())
+    for flag, key, kind, text in _FLAGS:
+        text = text.replace("{candidates}", candidates)
+        default = _default(key)
+        shown = "" if default is None else f"; default: {default}"
+        p.add_argument(flag, dest=_dest(key), type=kind, default=None, choices=_choices(key),
+                       metavar={int: "N", float: "X"}.get(kind, "NAME") if _choices(key) is None
+                       else None, help=f"{text} (sets {key}{shown})")
 
     def reward_name(text: str) -> str:
         try:
@@ -47,52 +126,35 @@ def register(sub: argparse._SubParsersAction) -> None:
             raise argparse.ArgumentTypeError(str(exc)) from None
         return text
 
-    p.add_argument("--reward", default="sliding_sq", type=reward_name, metavar="NAME[@DEG]",
-                   help=f"planning reward, one of {', '.join(sorted(REWARDS))} (default "
-                        "sliding_sq: the published code's psi^2 inside 10 deg; sliding: the "
-                        "text's |psi|; progress: signed yaw with the window as a barrier); "
-                        "a window reward takes its window as NAME@DEG, e.g. progress@20")
-    p.add_argument("--profile", default="published", choices=sorted(PROFILES),
-                   help="model/training profile (default published: 6 attitude states in and "
-                        "out, the published training; full_state: 12-state MLP)")
-    p.add_argument("--refly-jump-deg", type=float, default=None,
-                   help="re-fly a flight with a one-step Euler-angle jump above this (deg; "
-                        "0 = off; default: 5 for the paper preset, the published rule, off "
-                        "otherwise)")
-    p.add_argument("--candidates", type=int, default=None,
-                   help="N candidates per iteration (default 500; cem 100; constrained 500, "
-                        "0 = all P^H)")
-    p.add_argument("--horizon", type=int, default=5)
-    p.add_argument("--iterations", type=int, default=None, help="CEM / MPPI iterations")
+    p.add_argument("--reward", dest=_dest("reward"), default=None, type=reward_name,
+                   metavar="NAME[@DEG]",
+                   help=f"planning reward, one of {', '.join(sorted(REWARDS))} (sets reward; "
+                        f"default: {_default('reward')}, the published code's psi^2 inside "
+                        "10 deg; sliding: the text's |psi|; progress: signed yaw with the "
+                        "window as a barrier); a window reward takes its window as NAME@DEG, "
+                        "e.g. progress@20")
+    p.add_argument("--oracle", dest=_dest("oracle"), action="store_const", const=True,
+                   default=None, help="plan with the true simulator instead of a learned "
+                                      "model (sets oracle)")
     p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="extra planner argument, e.g. n_elites=10 (repeatable; JSON values)")
-    p.add_argument("--ensemble", type=int, default=None,
-                   help="ensemble members per robot (profile's: 1)")
-    p.add_argument("--propagation", default=None, choices=["mean", "random", "fixed"],
-                   help="ensemble propagation (profile's: mean)")
-    p.add_argument("--inputs", default=None, choices=["all", "attitude", "published"],
-                   help="model inputs (profile's): all 12 states, theta/phi/omega, or "
-                        "psi/theta/phi/omega (published)")
-    p.add_argument("--hidden", type=int, default=None, help="hidden width (profile's: 250)")
-    p.add_argument("--layers", type=int, default=None, help="hidden layers (profile's: 3)")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (profile's: 17)")
-    p.add_argument("--oracle", action="store_true",
-                   help="plan with the true simulator instead of a learned model")
-    p.add_argument("--angles", default=None, choices=["learned", "kinematic"],
-                   help="Euler-angle change: learned (paper, black box) or integrated from the "
-                        "predicted body rates (grey box)")
+                   help="extra planner argument, e.g. n_elites=10 (sets planner.options.KEY; "
+                        "repeatable; JSON values)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="set",
+                   help="any configuration key, dotted, e.g. --set planner.name=cem --set "
+                        "train.lr=1e-3 --set planner.force_range_N=[0,5e-4] (repeatable; "
+                        "JSON values, else a string; applied after the flags above); "
+                        "--print-config lists the keys")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the effective configuration (JSON, every key) and exit")
     p.add_argument("--references", default="hover,level,random,lie_bracket,oracle",
-                   help="comma-separated reference runs ('' for none)")
-    p.add_argument("--keep-models", default="last", choices=["all", "last", "none"])
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise-std", type=float, default=None, metavar="SIGMA",
-                   help="state noise per control step (default: the preset's; 0 = none)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda[:n] (planning)")
+                   help="comma-separated reference runs ('' for none; default: %(default)s)")
+    p.add_argument("--keep-models", default="last", choices=["all", "last", "none"],
+                   help="trained weights to keep (default: %(default)s)")
     p.add_argument("--memory-limit-gb", type=float, default=None,
                    help="refuse a run whose memory estimate exceeds this (GiB; 0 = no "
                         "check; default: IONOCRAFT_MEMORY_LIMIT_GB, else this machine's "
                         "memory)")
-    p.add_argument("--out", default="results/mbrl", help="output folder")
+    p.add_argument("--out", default="results/mbrl", help="output folder (default: %(default)s)")
     p.add_argument("--restart", action="store_true",
                    help="start over instead of resuming the run already in --out")
     p.add_argument("--replot", nargs="+", metavar="DIR", default=None,
@@ -100,17 +162,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _options(items: list[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _key_values(items: list[str], flag: str) -> list[tuple[str, Any]]:
+    """``KEY=VALUE`` items as (key, value), the value parsed as JSON where it is JSON."""
+    out = []
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--planner-option must be KEY=VALUE, got {item!r}")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ValueError(f"{flag} must be KEY=VALUE, got {item!r}")
         try:
-            out[key] = json.loads(value)
+            out.append((key, json.loads(value)))
         except json.JSONDecodeError:
-            out[key] = value
+            out.append((key, value))
     return out
+
+
+def _put(tree: dict[str, Any], key: str, value: Any) -> None:
+    """Set dotted ``key`` in the nested dict ``tree``."""
+    *path, last = key.split(".")
+    node = tree
+    for i, part in enumerate(path):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ValueError(f"--set {key}: {'.'.join(path[:i + 1])} is not a table")
+        node = child
+    node[last] = value
 
 
 def _print_digests(console: Any, dirs: list[Path]) -> None:
@@ -142,29 +218,21 @@ def _print_digests(console: Any, dirs: list[Path]) -> None:
 
 
 def build_config(args: argparse.Namespace) -> Any:
-    import dataclasses
+    """The run's :class:`~ionocraft.mbrl.MBRLConfig` from the flags, ``--planner-option`` and
+    ``--set`` (in that order), through :meth:`MBRLConfig.from_dict` -- the typed loader that
+    config files use: an unknown key, a wrong type or a bad value is a ``ConfigError`` naming
+    the key. Keys nobody set keep the dataclass defaults."""
+    from ionocraft.mbrl import MBRLConfig
 
-    from ionocraft.mbrl import MBRLConfig, PlannerConfig
-    from ionocraft.models import get_profile
-
-    opts = _options(args.planner_option)
-    if args.iterations is not None:
-        if args.planner not in ("cem", "mppi"):
-            raise ValueError("--iterations applies to cem and mppi only")
-        opts["iterations"] = args.iterations
-    planner = PlannerConfig(args.planner, args.horizon, args.candidates, opts)
-    model, train = get_profile(args.profile)
-    given = {k: getattr(args, k) for k in ("hidden", "layers", "ensemble", "inputs",
-                                            "propagation", "angles")
-             if getattr(args, k) is not None}
-    model = dataclasses.replace(model, **given)
-    if args.epochs is not None:
-        train = dataclasses.replace(train, epochs=args.epochs)
-    return MBRLConfig(preset=args.preset, condition=args.condition, n_robots=args.robots,
-                      n_trials=args.trials, max_steps=args.steps, reward=args.reward,
-                      planner=planner, profile=args.profile, model=model, train=train,
-                      oracle=args.oracle, seed=args.seed, device=args.device,
-                      refly_jump_deg=args.refly_jump_deg, noise_std=args.noise_std)
+    tree: dict[str, Any] = {}
+    for name, value in vars(args).items():
+        if name.startswith("cfg__") and value is not None:
+            _put(tree, name[len("cfg__"):].replace("__", "."), value)
+    for key, value in _key_values(args.planner_option, "--planner-option"):
+        _put(tree, f"planner.options.{key}", value)
+    for key, value in _key_values(args.set, "--set"):
+        _put(tree, key, value)
+    return MBRLConfig.from_dict(tree)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -197,6 +265,9 @@ def run(args: argparse.Namespace) -> int:
     from ionocraft.experiments.mbrl import run_experiment
 
     config = build_config(args)
+    if args.print_config:
+        print(json.dumps(config.to_dict(), indent=2))
+        return 0
     refs = [r for r in args.references.split(",") if r]
     out = check_output_dir(args.out, "--out", create=False)
     config.check_runnable(args.memory_limit_gb)
