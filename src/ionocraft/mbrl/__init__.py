@@ -76,15 +76,21 @@ from ionocraft.mbrl.trial import (
     run_trial,
     train_models,
 )
-from ionocraft.models import LearnedDynamics, ModelConfig, TrainConfig, Transitions
-from ionocraft.seeding import np_rng, seed_sequence, torch_generator
+
+# names of other modules, importable from here as before the split (documented there)
+from ionocraft.models import LearnedDynamics as LearnedDynamics
+from ionocraft.models import ModelConfig as ModelConfig
+from ionocraft.models import TrainConfig as TrainConfig
+from ionocraft.models import Transitions as Transitions
+from ionocraft.seeding import np_rng as np_rng
+from ionocraft.seeding import seed_sequence as seed_sequence
+from ionocraft.seeding import torch_generator as torch_generator
 
 __all__ = [
     "CONDITIONS", "DEFAULT_CANDIDATES", "PLANNER_NAMES", "REFERENCES", "ConstantController",
-    "Controller", "Flights", "LearnedDynamics", "MBRLConfig", "MBRLRun", "ModelConfig",
-    "OpenLoopController", "PlannerConfig", "PlannerController", "RandomController",
-    "SubsetController", "TrainConfig", "Transitions", "TrialResult", "build_robots", "fly",
-    "fly_trial", "initial_state_batch", "level_reward", "make_planner", "np_rng",
-    "paper_config", "primitive_set", "reference_controller", "run_mbrl", "run_reference",
-    "run_trial", "seed_sequence", "summarize", "torch_generator", "train_models",
+    "Controller", "Flights", "MBRLConfig", "MBRLRun", "OpenLoopController", "PlannerConfig",
+    "PlannerController", "RandomController", "SubsetController", "TrialResult",
+    "build_robots", "fly", "fly_trial", "initial_state_batch", "level_reward",
+    "make_planner", "paper_config", "primitive_set", "reference_controller", "run_mbrl",
+    "run_reference", "run_trial", "summarize", "train_models",
 ]
