@@ -1,6 +1,7 @@
 """Typed configs, atomic stores, executors."""
 
 import json
+import re
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -103,6 +104,25 @@ def test_unit_store_resume_and_mismatch(tmp_path, monkeypatch):
         run_units(changed, store, LocalExecutor(), show_progress=False)
     rec = json.loads(store.path("u/1").read_text())
     assert rec["key"] == "u/1" and "config_fingerprint" in rec
+
+
+def test_results_of_another_version_are_refused(tmp_path, monkeypatch):
+    """The same function and arguments stored by older code (another RESULTS_VERSION, or none:
+    the fingerprint before the version existed) are not mixed with new results."""
+    import ionocraft.runtime.runner as runner
+    from ionocraft.runtime.store import fingerprint
+
+    unit = Unit(key="u/0", fn="ionocraft.runtime.store:fingerprint_unit", kwargs={"obj": 1})
+    store = UnitStore(tmp_path)
+    store.put("u/0", fingerprint({"fn": unit.fn, "kwargs": unit.kwargs}), {"hash": "old"})
+    with pytest.raises(StoreMismatch, match="results version"):
+        run_units([unit], store, LocalExecutor(), show_progress=False)
+    store.path("u/0").unlink()
+    run_units([unit], store, LocalExecutor(), show_progress=False)
+    assert run_units([unit], store, LocalExecutor(), show_progress=False)  # same version: kept
+    monkeypatch.setattr(runner, "RESULTS_VERSION", runner.RESULTS_VERSION + 1)
+    with pytest.raises(StoreMismatch, match=re.escape(store.path("u/0").name)):
+        run_units([unit], store, LocalExecutor(), show_progress=False)
 
 
 def test_unknown_executor():

@@ -55,9 +55,21 @@ def setup_logging(out: Path, verbose: bool = False) -> Path:
     return path
 
 
+RESULTS_VERSION = 2
+"""The version of what a unit computes from its arguments; part of every unit's fingerprint.
+
+Bumped when a change makes the same function and arguments give other numbers (a fixed bug,
+a default that the arguments do not spell out), so that results stored by the older code are
+refused (:class:`~ionocraft.runtime.store.StoreMismatch`, naming the file) instead of being
+merged with new ones into one report. 1: results stored before the version existed; 2: the
+one configuration path of ``ionocraft mbrl`` (issue 12: CEM's default of 100 candidates
+everywhere, the Euler-angle singularity a stop reason in every experiment)."""
+
+
 def unit_fingerprint(unit: Unit) -> str:
-    """The fingerprint a unit's stored result carries (its function and arguments)."""
-    return fingerprint({"fn": unit.fn, "kwargs": unit.kwargs})
+    """The fingerprint a unit's stored result carries: its function, its arguments and
+    :data:`RESULTS_VERSION`."""
+    return fingerprint({"fn": unit.fn, "kwargs": unit.kwargs, "version": RESULTS_VERSION})
 
 
 def run_units(units: Sequence[Unit], store: UnitStore,

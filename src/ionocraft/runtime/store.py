@@ -115,9 +115,9 @@ class UnitStore:
             return None
         if rec["config_fingerprint"] != config_fp:
             raise StoreMismatch(
-                f"{self.path(key)} was produced by a different configuration "
-                f"({rec['config_fingerprint']} != {config_fp}); use a new --out folder "
-                "or delete it"
+                f"{self.path(key)} was produced by a different configuration or "
+                f"results version ({rec['config_fingerprint']} != {config_fp}); use a new "
+                "--out folder or delete it"
             )
         return dict(rec["result"])
 
