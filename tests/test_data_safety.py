@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import tiny_mbrl_config
 from ionocraft.experiments.mbrl import (
     InconsistentRun,
     RunLayout,
@@ -27,8 +28,6 @@ from ionocraft.experiments.mbrl import (
     run_experiment,
     write_csv,
 )
-from ionocraft.mbrl import MBRLConfig, PlannerConfig
-from ionocraft.models import ModelConfig, TrainConfig
 from ionocraft.runtime.config import ConfigError, load_toml
 from ionocraft.runtime.files import (
     LOCK_NAME,
@@ -48,21 +47,10 @@ from ionocraft.runtime.store import StoreMismatch, UnitStore, read_unit
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def tiny(**kw):
-    base = {"n_robots": 2, "n_trials": 2, "max_steps": 20, "random_steps": 20,
-            "planner": PlannerConfig("random", horizon=2, n_candidates=8),
-            "model": ModelConfig(hidden=8, layers=1), "train": TrainConfig(epochs=1),
-            "seed": 1}
-    base.update(kw)
-    return MBRLConfig(**base)
+tiny = tiny_mbrl_config
 
 
 CLI = ["mbrl", "--robots", "2", "--trials", "1", "--steps", "20", "--candidates", "8",

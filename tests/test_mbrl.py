@@ -4,8 +4,8 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
+from conftest import tiny_mbrl_config
 from ionocraft.experiments.mbrl import (
     load_config,
     load_flights,
@@ -28,22 +28,16 @@ from ionocraft.mbrl import (
 )
 from ionocraft.models import ModelConfig, TrainConfig
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny(**kw):
-    base = {"n_robots": 2, "n_trials": 2, "max_steps": 25, "random_steps": 25,
+    """:func:`conftest.tiny_mbrl_config`, a little larger (two layers, 3 x 16 candidates)."""
+    base = {"max_steps": 25, "random_steps": 25,
             "planner": PlannerConfig("random", horizon=3, n_candidates=16),
             "model": ModelConfig(hidden=16, layers=2), "train": TrainConfig(epochs=2),
             "seed": 3}
-    base.update(kw)
-    return MBRLConfig(**base)
+    return tiny_mbrl_config(**{**base, **kw})
 
 
 def strip(records):

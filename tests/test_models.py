@@ -26,14 +26,7 @@ from ionocraft.models import (
 SMALL = ModelConfig(hidden=32, layers=2)
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Tiny tensors: one intra-op thread is fastest, and avoids oversubscribing a shared CPU
-    when pytest runs several workers."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def linear_data(rng, n=600, noise=0.01, a_scale=0.05, a=None, b=None):

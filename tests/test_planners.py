@@ -21,12 +21,7 @@ from ionocraft.sim import BatchSimulator
 LOW, HIGH = 0.0, 1.0
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 class ToyModel:

@@ -28,13 +28,7 @@ from ionocraft.models import (
 from ionocraft.models.mlp import ACTIVATIONS, GradBuffers
 from ionocraft.models.train import FIT_ENGINES
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _train(engine, spec, sizes, cfg, e=1, seed=0):
