@@ -136,6 +136,20 @@ def get_reward(reward: str | Reward) -> Reward:
     return functools.partial(_WINDOWED[name], eta_rad=math.radians(deg))
 
 
+def from_cost(cost: Reward) -> Reward:
+    """The reward -c(x, u) of a cost ``cost(x, u)`` to minimise (pytorch_mppi's
+    ``running_cost``): the planners maximise rewards, so a cost goes in as
+    ``reward=from_cost(cost)``."""
+    if not callable(cost):
+        raise TypeError(f"cost must be a function c(x, u), got {cost!r}")
+
+    def reward(x: Any, u: Any = None) -> Any:
+        return -cost(x, u)
+
+    reward.__name__ = f"minus_{getattr(cost, '__name__', 'cost')}"
+    return reward
+
+
 def angle_jumps(states: Any, limit_rad: float) -> Any:
     """True per flight where any Euler angle changes by more than ``limit_rad`` in one control
     step; ``states`` (R, T + 1, 12) NumPy, NaN after a flight's end (ignored)."""

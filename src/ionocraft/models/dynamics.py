@@ -69,7 +69,9 @@ class LearnedDynamics:
             updates and rewards stay float32 whatever this is.
         angles: ``"learned"`` or ``"kinematic"`` (see the module docstring).
         control_dt_s: the model's time step (for ``kinematic`` angles).
-        target_index: states whose change the network predicts (default all 12).
+        target_index: states whose change the network predicts (default all).
+        n_states: D, the system's states (default the ionocraft's 12); the actions are the
+            input normaliser's columns after the states (A; the ionocraft: 4).
     """
 
     def __init__(self, net: EnsembleMLP, input_norm: Normalizer, target_norm: Normalizer,
@@ -78,7 +80,7 @@ class LearnedDynamics:
                  generators: Sequence[torch.Generator] | None = None,
                  device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,
                  angles: str = "learned", control_dt_s: float = 0.01,
-                 target_index: Sequence[int] | None = None) -> None:
+                 target_index: Sequence[int] | None = None, n_states: int = N_STATES) -> None:
         if net.n_members != n_robots * n_ensemble:
             raise ValueError(f"net has {net.n_members} members, expected n_robots * n_ensemble "
                              f"= {n_robots} * {n_ensemble}")
@@ -88,18 +90,25 @@ class LearnedDynamics:
             raise ValueError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
         if angles not in ANGLE_MODES:
             raise ValueError(f"unknown angles mode {angles!r}; choose from {ANGLE_MODES}")
-        tidx = list(range(N_STATES)) if target_index is None else list(target_index)
-        if input_norm.dim != len(state_index) + 4 or target_norm.dim != len(tidx):
+        tidx = list(range(n_states)) if target_index is None else list(target_index)
+        n_actions = input_norm.dim - len(state_index)
+        if n_actions < 1 or target_norm.dim != len(tidx):
             raise ValueError(f"normaliser widths ({input_norm.dim}, {target_norm.dim}) do not "
-                             f"match {len(state_index)} states + 4 actions in, {len(tidx)} "
+                             f"match {len(state_index)} states + >= 1 action in, {len(tidx)} "
                              "targets out")
+        if not all(0 <= int(i) < n_states for i in [*state_index, *tidx]):
+            raise ValueError(f"state and target indices must lie in [0, {n_states})")
+        if angles == "kinematic" and n_states != N_STATES:
+            raise ValueError("kinematic angles are the ionocraft's (12 states)")
         if net.spec.out_dim != len(tidx):
             raise ValueError(f"network predicts {net.spec.out_dim} values, target_index names "
                              f"{len(tidx)}")
         if angles == "kinematic" and not {9, 10, 11} <= set(tidx):
             raise ValueError("kinematic angles need the body rates (9, 10, 11) as targets")
         self.target_index = torch.as_tensor(tidx, dtype=torch.long)
-        self._all_targets = tidx == list(range(N_STATES))
+        self._all_targets = tidx == list(range(n_states))
+        self.state_dim = int(n_states)
+        self.action_dim = int(n_actions)
         self.net = net
         self.input_norm = input_norm
         self.target_norm = target_norm
@@ -195,7 +204,7 @@ class LearnedDynamics:
         r, ep, k, _ = x.shape
         e = self.n_ensemble
         if ep != e:
-            x_in, u_in = x.expand(r, e, k, N_STATES), u.expand(r, e, k, u.shape[-1])
+            x_in, u_in = x.expand(r, e, k, x.shape[-1]), u.expand(r, e, k, u.shape[-1])
         else:
             x_in, u_in = x, u
         inp = torch.cat([x_in[..., self.state_index.to(x.device)], u_in], dim=-1)
@@ -223,7 +232,7 @@ class LearnedDynamics:
         """(..., n_targets) predicted changes -> (..., 12), zero change for other states."""
         if self._all_targets:
             return delta
-        full = delta.new_zeros((*delta.shape[:-1], N_STATES))
+        full = delta.new_zeros((*delta.shape[:-1], self.state_dim))
         full[..., self.target_index.to(delta.device)] = delta
         return full
 
@@ -291,7 +300,7 @@ class LearnedDynamics:
         particles = e if (self.propagation != "mean" and e > 1) else 1
         acts = actions.to(self.device, self.state_dtype)
         x = states.to(self.device, self.state_dtype)[:, None, None, :].expand(
-            rp, particles, n, N_STATES).contiguous()
+            rp, particles, n, self.state_dim).contiguous()
         total = torch.zeros(rp, n, device=self.device, dtype=self.state_dtype)
         for t in range(h):
             u = acts[:, None, :, t, :]
@@ -299,6 +308,6 @@ class LearnedDynamics:
             total += reward(x, u).mean(dim=1)
             if self.propagation == "random" and particles > 1 and t < h - 1:
                 perm = torch.argsort(self._rand(index, (n, e)), dim=-1)  # (R', N, E)
-                gather = perm.transpose(1, 2)[..., None].expand(rp, e, n, N_STATES)
+                gather = perm.transpose(1, 2)[..., None].expand(rp, e, n, self.state_dim)
                 x = torch.gather(x, 1, gather.to(x.device))
         return total

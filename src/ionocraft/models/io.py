@@ -28,6 +28,7 @@ import torch
 from ionocraft.models.dynamics import LearnedDynamics
 from ionocraft.models.mlp import EnsembleMLP, MLPSpec
 from ionocraft.models.normalize import Normalizer
+from ionocraft.params import N_STATES
 from ionocraft.runtime.files import CorruptFile, atomic_write_bytes, read_bytes, read_text
 from ionocraft.seeding import torch_seeded
 
@@ -70,6 +71,7 @@ def save_dynamics(dynamics: LearnedDynamics, path: str | Path,
         "n_ensemble": dynamics.n_ensemble,
         "state_index": dynamics.state_index.tolist(),
         "target_index": dynamics.target_index.tolist(),
+        "n_states": dynamics.state_dim,
         "propagation": dynamics.propagation,
         "sample": dynamics.sample,
         "angles": dynamics.angles,
@@ -151,7 +153,8 @@ def load_dynamics(path: str | Path, *, device: str = "cpu",
                                generators=generators, device=device,
                                angles=meta.get("angles", "learned"),
                                control_dt_s=float(meta.get("control_dt_s", 0.01)),
-                               target_index=meta.get("target_index"))
+                               target_index=meta.get("target_index"),
+                               n_states=int(meta.get("n_states", N_STATES)))
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError, IndexError,

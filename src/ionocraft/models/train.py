@@ -44,7 +44,7 @@ from ionocraft.models.mlp import (
     summed_gaussian_loss,
 )
 from ionocraft.models.normalize import Normalizer
-from ionocraft.params import N_ACTIONS
+from ionocraft.params import N_ACTIONS, N_STATES
 from ionocraft.seeding import as_torch_generator
 
 
@@ -164,21 +164,28 @@ class ModelConfig:
 
     @property
     def state_index(self) -> tuple[int, ...]:
+        """The input states of the ionocraft (12 states); :meth:`indices` for any system."""
         return input_index(self.inputs)
 
     @property
     def target_index(self) -> tuple[int, ...]:
         return input_index(self.targets)
 
-    def spec(self) -> MLPSpec:
-        return MLPSpec(len(self.state_index) + N_ACTIONS, len(self.target_index), self.hidden,
-                       self.layers, self.activation, self.init_max_logvar,
-                       self.init_min_logvar, self.init)
+    def indices(self, n_states: int = N_STATES) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(input states, target states) of a system with ``n_states`` states."""
+        return input_index(self.inputs, n_states), input_index(self.targets, n_states)
 
-    def input_scaling(self) -> list[str]:
+    def spec(self, n_states: int = N_STATES, n_actions: int = N_ACTIONS) -> MLPSpec:
+        """The network of a system with ``n_states`` states and ``n_actions`` actions
+        (default: the ionocraft's 12 and 4)."""
+        sidx, tidx = self.indices(n_states)
+        return MLPSpec(len(sidx) + n_actions, len(tidx), self.hidden, self.layers,
+                       self.activation, self.init_max_logvar, self.init_min_logvar, self.init)
+
+    def input_scaling(self, n_states: int = N_STATES, n_actions: int = N_ACTIONS) -> list[str]:
         """Per input column: the states' scaling, then the actions'."""
-        return ([self.state_scaling] * len(self.state_index)
-                + [self.action_scaling] * N_ACTIONS)
+        return ([self.state_scaling] * len(self.indices(n_states)[0])
+                + [self.action_scaling] * n_actions)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -492,10 +499,13 @@ def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL
     for i, d in enumerate(data):
         if len(d) < 1:
             raise ValueError(f"robot {i} has no transitions to train on")
+    n_states, n_actions = data[0].state_dim, data[0].action_dim
+    if any((d.state_dim, d.action_dim) != (n_states, n_actions) for d in data):
+        raise ValueError("every robot's transitions need the same state and action widths")
     gens = [_generator(g) for g in (generators if generators is not None else range(r))]
     if len(gens) != r:
         raise ValueError(f"need {r} generators, got {len(gens)}")
-    sidx, tidx = model.state_index, model.target_index
+    sidx, tidx = model.indices(n_states)
     if train.holdout > 0:
         splits = [d.split_oldest(train.holdout) for d in data]
         fit_data = [tr if len(tr) else d for (tr, _), d in zip(splits, data, strict=True)]
@@ -504,7 +514,8 @@ def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL
         fit_data, held = list(data), []
     # normalisers from all of a robot's rows (the published preprocessing scales the whole
     # dataset before splitting it)
-    in_norm = Normalizer.fit([d.inputs(sidx) for d in data], model.input_scaling())
+    in_norm = Normalizer.fit([d.inputs(sidx) for d in data],
+                             model.input_scaling(n_states, n_actions))
     out_norm = Normalizer.fit([d.targets(tidx) for d in data], model.target_scaling)
     inputs = [d.inputs(sidx) for d in fit_data]
     targets = [d.targets(tidx) for d in fit_data]
@@ -514,7 +525,7 @@ def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL
     z_out = [((a - out_norm.mean[i].numpy()) / out_norm.std[i].numpy()) for i, a in
              enumerate(targets)]
     member_gens = [g for g in gens for _ in range(e)]
-    net = EnsembleMLP(model.spec(), r * e, member_gens)
+    net = EnsembleMLP(model.spec(n_states, n_actions), r * e, member_gens)
     result = fit(net, z_in, z_out, train, gens, members_per_dataset=e, engine=engine)
     net.eval()
     for p in net.parameters():
@@ -522,7 +533,7 @@ def train_dynamics(data: Sequence[Transitions], model: ModelConfig = PAPER_MODEL
     dyn = LearnedDynamics(net, in_norm.repeat_interleave(e), out_norm.repeat_interleave(e),
                           sidx, r, e, propagation=model.propagation, sample=model.sample,
                           generators=gens, device=device, angles=model.angles,
-                          control_dt_s=control_dt_s, target_index=tidx)
+                          control_dt_s=control_dt_s, target_index=tidx, n_states=n_states)
     if held:
         result.holdout_nll = evaluate_nll(dyn, held)
     return dyn, result

@@ -11,7 +11,9 @@ robots are planned with it (batched planning == per-robot planning).
 
 Modules: :mod:`~.random_shooting` (paper), :mod:`~.constrained` (discrete primitives, paper's
 mimic experiment), :mod:`~.cem`, :mod:`~.mppi`, :mod:`~.pattern` (the yaw-limit pattern at
-every phase and amplitude), :mod:`~.oracle` (true-dynamics rollouts).
+every phase and amplitude), :mod:`~.oracle` (true-dynamics rollouts), :mod:`~.function`
+(your own system's dynamics function as a model: random shooting, CEM and MPPI take their
+state and action sizes from the model, so they plan for any system).
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ class Planner(Protocol):
 
 from ionocraft.planners.cem import CEM  # noqa: E402
 from ionocraft.planners.constrained import ConstrainedShooting  # noqa: E402
+from ionocraft.planners.function import FunctionDynamics  # noqa: E402
 from ionocraft.planners.mppi import MPPI  # noqa: E402
 from ionocraft.planners.oracle import TrueDynamics  # noqa: E402
 from ionocraft.planners.pattern import PatternShooting  # noqa: E402
@@ -62,6 +65,6 @@ from ionocraft.planners.random_shooting import RandomShooting  # noqa: E402
 PLANNERS: dict[str, type] = {"random": RandomShooting, "constrained": ConstrainedShooting,
                              "cem": CEM, "mppi": MPPI, "pattern": PatternShooting}
 
-__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "PatternShooting", "Planner",
-           "RandomShooting",
-           "RolloutModel", "TrueDynamics", "make_generators"]
+__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "FunctionDynamics",
+           "PatternShooting", "Planner", "RandomShooting", "RolloutModel", "TrueDynamics",
+           "make_generators"]

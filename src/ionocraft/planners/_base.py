@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
-from ionocraft.params import N_ACTIONS
+from ionocraft.params import N_ACTIONS, N_STATES
 from ionocraft.rewards import Reward, get_reward
 from ionocraft.seeding import robot_generators
 
@@ -30,11 +30,15 @@ class SamplingPlanner:
     """Base of the sampling planners (not a planner itself).
 
     Args:
-        model: a :class:`~ionocraft.planners.RolloutModel` for ``n_robots`` robots.
-        reward: name in :data:`ionocraft.rewards.REWARDS` or ``r(x, u)`` on torch tensors.
+        model: a :class:`~ionocraft.planners.RolloutModel` for ``n_robots`` robots. Its
+            ``state_dim`` and ``action_dim`` (D, A), where it has them, size the states and
+            actions (any system, e.g. :class:`~ionocraft.planners.FunctionDynamics`); without
+            them, the ionocraft's 12 and 4.
+        reward: name in :data:`ionocraft.rewards.REWARDS` or ``r(x, u)`` on torch tensors (a
+            cost to minimise: :func:`ionocraft.rewards.from_cost`).
         horizon: H control steps.
         n_candidates: N sequences evaluated per robot and planning step (per iteration).
-        low, high: per-thruster force bounds in N (scalars or 4 values).
+        low, high: per-action bounds (scalars or A values; the ionocraft: forces in N).
         rng: an int seed, or one ``torch.Generator`` per robot.
         device: where sampled candidates live.
     """
@@ -49,8 +53,15 @@ class SamplingPlanner:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         if int(n_candidates) < 1:
             raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
-        lo = np.broadcast_to(np.asarray(low, dtype=float), (N_ACTIONS,)).copy()
-        hi = np.broadcast_to(np.asarray(high, dtype=float), (N_ACTIONS,)).copy()
+        self.action_dim = int(getattr(model, "action_dim", N_ACTIONS))
+        self.state_dim = int(getattr(model, "state_dim", N_STATES))
+        try:
+            lo = np.broadcast_to(np.asarray(low, dtype=float), (self.action_dim,)).copy()
+            hi = np.broadcast_to(np.asarray(high, dtype=float), (self.action_dim,)).copy()
+        except ValueError:
+            raise ValueError(f"low and high must be scalars or {self.action_dim} values (the "
+                             f"model's actions), got shapes {np.shape(low)}, {np.shape(high)}"
+                             ) from None
         if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (hi > lo).all()):
             raise ValueError(f"need finite bounds with high > low, got {low!r}, {high!r}")
         self.model = model
@@ -65,7 +76,7 @@ class SamplingPlanner:
         self.last_returns: torch.Tensor | None = None
         self.mid = 0.5 * (self.low + self.high)
         self.warm_start = False
-        self.nominal = self.mid.expand(self.n_robots, self.horizon, N_ACTIONS).clone()
+        self.nominal = self.mid.expand(self.n_robots, self.horizon, self.action_dim).clone()
 
     def _index(self, index: Sequence[int] | None, n: int) -> torch.Tensor:
         if index is None:
@@ -80,7 +91,14 @@ class SamplingPlanner:
         return idx
 
     def _states(self, states: ArrayLike) -> torch.Tensor:
-        x = torch.as_tensor(np.asarray(states, dtype=np.float64)).reshape(-1, 12)
+        arr = np.asarray(states, dtype=np.float64)
+        d = self.state_dim
+        if arr.ndim == 1 and arr.size == d:
+            arr = arr[None]
+        if arr.ndim != 2 or arr.shape[1] != d:
+            raise ValueError(f"states must be (R', {d}) (one row per robot planned), got shape "
+                             f"{arr.shape}")
+        x = torch.as_tensor(arr)
         if not torch.isfinite(x).all():
             raise ValueError("states must be finite")
         return x
@@ -122,18 +140,20 @@ class SamplingPlanner:
     def plan(self, states: ArrayLike, index: Sequence[int] | None = None) -> (
         NDArray[np.float64]
     ):
-        """Forces (R', 4) in N for states (R', 12) of the robots ``index`` (default all)."""
+        """Actions (R', A) for states (R', D) of the robots ``index`` (default all); the
+        ionocraft: forces (R', 4) in N for states (R', 12)."""
         x = self._states(states)
         idx = self._index(index, x.shape[0])
         r = idx.numel()
         if r == 0:
             self._empty()
-            return np.zeros((0, N_ACTIONS))
+            return np.zeros((0, self.action_dim))
         init = (self.nominal[idx] if self.warm_start
-                else self.mid.expand(r, self.horizon, N_ACTIONS).clone())
+                else self.mid.expand(r, self.horizon, self.action_dim).clone())
         action, seq = self.optimise(x, idx, init)
         if self.warm_start and seq is not None:
-            self.nominal[idx] = torch.cat([seq[:, 1:], self.mid.expand(r, 1, N_ACTIONS)], 1)
+            self.nominal[idx] = torch.cat([seq[:, 1:], self.mid.expand(r, 1, self.action_dim)],
+                                          1)
         return action.double().numpy()
 
     def _empty(self) -> None:

@@ -20,7 +20,6 @@ from typing import Any
 import torch
 from numpy.typing import ArrayLike
 
-from ionocraft.params import N_ACTIONS
 from ionocraft.planners._base import SamplingPlanner
 from ionocraft.rewards import Reward
 
@@ -64,12 +63,13 @@ class CEM(SamplingPlanner):
     ):
         r = idx.numel()
         mu = init
-        sigma = (self.init_std * (self.high - self.low)).expand(r, self.horizon, 4).clone()
+        sigma = (self.init_std * (self.high - self.low)).expand(
+            r, self.horizon, self.action_dim).clone()
         best_ret = torch.full((r,), -torch.inf)
         best_seq = mu.clone()
         rows = torch.arange(r)
         for _ in range(self.iterations):
-            eps = self._randn(idx, (self.n_candidates, self.horizon, N_ACTIONS))
+            eps = self._randn(idx, (self.n_candidates, self.horizon, self.action_dim))
             cand = torch.clamp(mu[:, None] + sigma[:, None] * eps, self.low, self.high)
             ret = self._evaluate(x, cand, idx)
             top = ret.topk(self.n_elites, dim=1).indices

@@ -21,7 +21,6 @@ from typing import Any
 import torch
 from numpy.typing import ArrayLike
 
-from ionocraft.params import N_ACTIONS
 from ionocraft.planners._base import SamplingPlanner
 from ionocraft.rewards import Reward
 
@@ -51,7 +50,7 @@ class MPPI(SamplingPlanner):
         u_nom = init
         sigma = self.noise_std * (self.high - self.low)
         for _ in range(self.iterations):
-            eps = self._randn(idx, (self.n_candidates, self.horizon, N_ACTIONS))
+            eps = self._randn(idx, (self.n_candidates, self.horizon, self.action_dim))
             cand = torch.clamp(u_nom[:, None] + sigma * eps, self.low, self.high)
             ret = self._evaluate(x, cand, idx)
             finite = torch.isfinite(ret)

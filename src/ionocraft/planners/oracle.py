@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ionocraft.params import N_STATES, IonocraftParams
+from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams
 from ionocraft.robots import RobotBatch
 from ionocraft.sim import advance
 from ionocraft.thrust import action_bounds, to_force
@@ -34,6 +34,7 @@ class TrueDynamics:
         self.params = params
         self.robots = robots
         self.n_robots = len(robots)
+        self.state_dim, self.action_dim = N_STATES, N_ACTIONS
         self.backend = backend
         self.low, self.high = action_bounds("force", params)
 

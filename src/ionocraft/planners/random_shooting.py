@@ -18,7 +18,6 @@ from typing import Any
 import torch
 from numpy.typing import ArrayLike
 
-from ionocraft.params import N_ACTIONS
 from ionocraft.planners._base import SamplingPlanner
 from ionocraft.rewards import Reward
 
@@ -35,7 +34,7 @@ class RandomShooting(SamplingPlanner):
 
     def sample(self, index: torch.Tensor) -> torch.Tensor:
         """Candidates (R', N, H, 4) in N."""
-        u = self._rand(index, (self.n_candidates, self.horizon, N_ACTIONS))
+        u = self._rand(index, (self.n_candidates, self.horizon, self.action_dim))
         return self.low + (self.high - self.low) * u
 
     def optimise(self, x: torch.Tensor, index: torch.Tensor, init: torch.Tensor) -> (
