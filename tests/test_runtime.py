@@ -143,3 +143,70 @@ def test_ray_executor_matches_local(tmp_path):
     finally:
         ex.close()
     assert remote == local
+
+
+def _probe(tag, workdir):
+    """A unit for the process executor: what its worker process sees."""
+    import os
+
+    if tag == "boom":
+        raise RuntimeError("unit boom failed")
+    return {"tag": tag, "pid": os.getpid(), "omp": os.environ.get("OMP_NUM_THREADS"),
+            "budget": os.environ.get("IONOCRAFT_THREADS"),
+            "wait": os.environ.get("OMP_WAIT_POLICY")}
+
+
+def test_process_executor_runs_units_in_workers_with_their_thread_share(tmp_path):
+    from ionocraft.runtime.executor import ProcessExecutor
+
+    units = [Unit(key=f"p/{i}", fn="test_runtime:_probe", kwargs={"tag": str(i)},
+                  cost=float(i)) for i in range(4)]
+    ex = ProcessExecutor(workers=2, threads=1)
+    store = UnitStore(tmp_path)
+    try:
+        got = run_units(units, store, ex, show_progress=False)
+    finally:
+        ex.close()
+    assert sorted(got) == [u.key for u in units]
+    assert {r["tag"] for r in got.values()} == {"0", "1", "2", "3"}
+    assert all(r["omp"] == "1" and r["budget"] == "1" and r["wait"] == "PASSIVE"
+               for r in got.values())
+    assert len({r["pid"] for r in got.values()}) <= 2  # two workers at most
+    timings = store.timings()["units"]
+    assert set(timings) == set(got) and all(t["executor"] == "processes" and t["wall_s"] >= 0
+                                            for t in timings.values())
+    # the same units in this process give the same results (but the pid and thread env)
+    local = run_units(units, UnitStore(tmp_path / "local"), LocalExecutor(),
+                      show_progress=False)
+    assert {k: r["tag"] for k, r in local.items()} == {k: r["tag"] for k, r in got.items()}
+
+
+def test_process_executor_starts_the_costliest_first_and_reports_a_failure(tmp_path):
+    from ionocraft.runtime.executor import ProcessExecutor
+
+    units = [Unit(key=f"c/{i}", fn="test_runtime:_probe", kwargs={"tag": str(i)}, cost=c)
+             for i, c in enumerate([1.0, 5.0, 3.0])]
+    ex = ProcessExecutor(workers=1, threads=1)
+    try:
+        order = [u.key for u, _ in ex.map([(u, str(tmp_path / u.key)) for u in units])]
+    finally:
+        ex.close()
+    assert order == ["c/1", "c/2", "c/0"]
+    bad = [Unit(key="b/0", fn="test_runtime:_probe", kwargs={"tag": "boom"})]
+    ex = ProcessExecutor(workers=1, threads=1)
+    store = UnitStore(tmp_path / "bad")
+    try:
+        with pytest.raises(RuntimeError, match="unit boom failed"):
+            run_units(bad, store, ex, show_progress=False)
+    finally:
+        ex.close()
+    assert store.record("b/0") is None  # nothing stored for a failed unit
+
+
+def test_make_executor_checks_its_options():
+    with pytest.raises(ValueError, match="--workers only applies to --executor processes"):
+        make_executor("local", workers=2)
+    with pytest.raises(ValueError, match="--address only applies to --executor ray"):
+        make_executor("processes", address="auto")
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        make_executor("processes", workers=0)

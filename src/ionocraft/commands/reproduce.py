@@ -24,8 +24,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "size)")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--config", help="TOML file overriding the packaged settings")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="where units of work run (default: in this process)")
+    p.add_argument("--executor", choices=("local", "processes", "ray"), default="local",
+                   help="where units of work run: local (default: one after another in "
+                        "this process), processes (--workers units at once, each its share "
+                        "of --threads), ray")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="units at once with --executor processes (default: the thread "
+                        "budget, one thread each)")
     p.add_argument("--address", help="Ray cluster address (with --executor ray)")
     p.add_argument("--only", action="append", metavar="PREFIX",
                    help="run only units whose key starts with PREFIX (repeatable), "
@@ -54,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         print(dumps_toml(to_dict(cfg)))
         return 0
     out = reproduce(args.out, quick=args.quick, beyond=args.beyond, config=args.config,
-                    executor=args.executor, address=args.address,
+                    executor=args.executor, address=args.address, workers=args.workers,
                     show_progress=not args.no_progress, only=args.only,
                     memory_limit_gb=args.memory_limit_gb)
     Console().print(f"report: [bold]{out / 'report.md'}[/] and {out / 'report.html'}; "

@@ -49,7 +49,7 @@ from ionocraft.runtime.config import (
     load_toml,
     to_dict,
 )
-from ionocraft.runtime.executor import Unit, make_executor
+from ionocraft.runtime.executor import Unit, make_executor, peak_rss_mib
 from ionocraft.runtime.files import atomic_write_text, check_output_dir
 from ionocraft.runtime.runner import run_units, setup_logging, unit_fingerprint
 from ionocraft.runtime.store import UnitStore
@@ -390,8 +390,14 @@ _write_run_meta = write_run_meta  # the metadata file's format: ionocraft.runs
 def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool = False,
               config: str | Path | None = None, executor: str = "local",
               address: str | None = None, show_progress: bool = True,
-              only: list[str] | None = None, memory_limit_gb: float | None = None) -> Path:
+              only: list[str] | None = None, memory_limit_gb: float | None = None,
+              workers: int | None = None) -> Path:
     """Run (or resume) the reproduction into ``out`` and write tables, figures and report.
+
+    ``executor``: ``local`` (one unit after another in this process), ``processes``
+    (``workers`` units at once in local processes, each its share of the threads; default
+    workers: the thread budget) or ``ray`` (at ``address``). Each unit's wall time and peak
+    memory go to ``timings.json`` and the report.
 
     ``only``: unit-key prefixes to run (e.g. ``["lie_table", "mbrl/mimic"]``); the report
     still shows every stored unit. ``beyond``: also the beyond-the-paper units (model and
@@ -424,7 +430,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
                           "or use another --out folder")
     store = UnitStore(out)
     stored = store.check({u.key: unit_fingerprint(u) for u in every})
-    if executor == "local":
+    if executor in ("local", "processes"):
         for u in units:
             if u.key not in stored and "config" in u.kwargs:
                 try:
@@ -433,7 +439,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
                     raise ConfigError(f"unit {u.key}: {exc}") from None
     known = {u.key for u in every}
     foreign = [k for k in store.keys() if k not in known]
-    ex = make_executor(executor, address)
+    ex = make_executor(executor, address, workers)
     try:
         setup_logging(out)
         if foreign:
@@ -445,11 +451,17 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
         _write_run_meta(out, prior, quick=quick, beyond=beyond, config=config, only=only,
                         executor=executor)
         t0 = time.perf_counter()
+        started = time.strftime("%Y-%m-%d %H:%M:%S")
         results = run_units(units, store, ex, show_progress=show_progress,
                             description="reproduce")
     finally:
         ex.close()
-    log.info("units complete in %.1f s", time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    log.info("units complete in %.1f s", wall)
+    store.put_run_timing({"started": started, "wall_s": wall, "executor": executor,
+                          "workers": getattr(ex, "workers", 1),
+                          "units_run": len([u for u in units if u.key not in stored]),
+                          "peak_rss_mib": peak_rss_mib()})
     merged = {**stored, **results}
     write_report(out, {u.key: merged[u.key] for u in every if u.key in merged}, quick=quick)
     return out

@@ -256,6 +256,40 @@ def _mbrl(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     mbrl_sections(doc, res, out)
 
 
+def _run_time(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    """Each unit's wall time and peak memory, and each invocation's (``timings.json``)."""
+    from ionocraft.runtime.store import UnitStore
+
+    doc.add(Heading("Run time and memory"))
+    timings = UnitStore(out).timings()
+    units = {k: t for k, t in timings["units"].items() if k in res}
+    if not units:
+        doc.add(Paragraph("*No timings recorded* (units stored by a version that did not "
+                          "record them)."))
+        return
+    flat = [{"unit": k, **t} for k, t in sorted(units.items(), key=lambda kv: -kv[1]["wall_s"])]
+    write_csv(out / "tables" / "unit_timings.csv", flat)
+    shown = flat[:15]
+    rows = [[r["unit"], f"{r['wall_s']:.1f}", f"{r['peak_rss_mib']:.0f}", str(r["executor"]),
+             str(r.get("finished", ""))] for r in shown]
+    total = sum(float(r["wall_s"]) for r in flat)
+    doc.add(Table(["unit", "wall (s)", "peak RSS (MiB)", "executor", "finished"], rows,
+                  caption=(f"The {len(shown)} longest of {len(flat)} timed units (all in "
+                           f"tables/unit_timings.csv); their unit times add up to "
+                           f"{total / 60:.1f} min. Peak RSS is that of the process that ran "
+                           "the unit (in-process: the run's peak so far).")))
+    runs = timings["runs"]
+    if runs:
+        doc.add(Table(["started", "wall (min)", "executor", "workers", "units run",
+                       "peak RSS (MiB)"],
+                      [[str(r.get("started", "")), f"{float(r.get('wall_s', 0)) / 60:.1f}",
+                        str(r.get("executor", "")), str(r.get("workers", "")),
+                        str(r.get("units_run", "")), f"{float(r.get('peak_rss_mib', 0)):.0f}"]
+                       for r in runs[-10:]],
+                      caption="Invocations of ionocraft reproduce on this folder (the last "
+                              "10); a resumed run adds a row. Peak RSS: the main process."))
+
+
 def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = None, *,
                  quick: bool | None = None) -> Path:
     """Write tables, figures, report.md and report.html for the results in ``out``."""
@@ -274,7 +308,8 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = No
           "beside them. Settings: `config.toml`. Presets: `paper` reproduces the published "
           "implementation (lever arm applied twice, forward Euler, initial attitude "
           "U(+-pi/16), planner forces 0-0.75 mN); `physical` is the SI-consistent model."))
-    for section in (_controllability, _lie_table, _crash_claim, _stabilised, _mbrl, _yaw_limit):
+    for section in (_controllability, _lie_table, _crash_claim, _stabilised, _mbrl, _yaw_limit,
+                    _run_time):
         section(doc, res, out)
     md = out / "report.md"
     atomic_write_text(md, doc.to_markdown(relative_to=out))

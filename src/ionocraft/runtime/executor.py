@@ -1,15 +1,22 @@
-"""Units of work and the executors that run them (in-process, or on a Ray cluster).
+"""Units of work and the executors that run them: in this process, in a pool of local
+processes, or on a Ray cluster.
 
 A :class:`Unit` names a function by import path (``"package.module:function"``) and holds
 its JSON-serialisable keyword arguments, so it can be shipped to another process or machine
 and run there with exactly the same inputs: results do not depend on the executor. The
 function receives ``workdir`` (a folder for its own checkpoints) and returns a JSON-ready dict.
+
+Every executor records each unit's wall time and the peak memory (resident set) of the
+process that ran it in ``timings`` (key -> :class:`UnitTiming`). Parallel workers get their
+share of the thread budget (:func:`ionocraft.runtime.threads.share`), never all cores each:
+``workers x threads`` adds up to the CPUs this process may use.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Iterator
+import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +44,28 @@ class ExecutorUnavailable(ValueError):
     """The chosen executor cannot run here (e.g. Ray is not installed)."""
 
 
+@dataclass(frozen=True)
+class UnitTiming:
+    """How long a unit ran (s) and the peak resident memory of its process (MiB; for units
+    run in this process, the peak so far of the whole run)."""
+
+    wall_s: float
+    peak_rss_mib: float
+    executor: str
+
+
+def peak_rss_mib() -> float:
+    """This process's peak resident set size in MiB (0 where unknown)."""
+    try:
+        import resource
+        import sys
+
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return float(peak) / (2**20 if sys.platform == "darwin" else 2**10)
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not on Linux
+        return 0.0
+
+
 def run_unit(unit: Unit, workdir: str) -> dict[str, Any]:
     """Execute one unit (in whatever process this is called), holding the advisory lock of
     its ``workdir``: a second process that runs the same unit at the same time is refused
@@ -47,17 +76,106 @@ def run_unit(unit: Unit, workdir: str) -> dict[str, Any]:
         return resolve(unit.fn)(**unit.kwargs, workdir=Path(workdir))
 
 
+def timed_run_unit(unit: Unit, workdir: str, executor: str) -> tuple[dict[str, Any],
+                                                                     UnitTiming]:
+    """:func:`run_unit` and its :class:`UnitTiming`."""
+    t0 = time.perf_counter()
+    result = run_unit(unit, workdir)
+    return result, UnitTiming(time.perf_counter() - t0, peak_rss_mib(), executor)
+
+
 class LocalExecutor:
     """Runs units one after another in this process."""
 
     name = "local"
 
-    def map(self, jobs: list[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
+    def __init__(self) -> None:
+        self.timings: dict[str, UnitTiming] = {}
+
+    def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
         for unit, workdir in jobs:
-            yield unit, run_unit(unit, workdir)
+            result, self.timings[unit.key] = timed_run_unit(unit, workdir, self.name)
+            yield unit, result
 
     def close(self) -> None:
         pass
+
+
+def _init_worker(threads: int) -> None:
+    """A pool worker's start: its share of threads, set before torch or Numba load; logs
+    of the units go to the parent's stderr handler only at WARNING (the parent logs each
+    unit's completion in run.log)."""
+    import os
+
+    from ionocraft.runtime import threads as policy
+
+    os.environ.update(policy.worker_env(threads))
+    policy.apply(threads, force=True)
+
+
+class ProcessExecutor:
+    """Runs units in ``workers`` local processes at once, each with ``threads`` threads
+    (default :func:`~ionocraft.runtime.threads.share` of the budget), the costliest units
+    first (so the long ones do not start last). Results are the same as in-process: a unit
+    depends only on its arguments.
+
+    Args:
+        workers: processes at once (default: the thread budget, one thread each).
+        threads: threads per process (default: budget // workers, at least 1).
+    """
+
+    name = "processes"
+
+    def __init__(self, workers: int | None = None, threads: int | None = None) -> None:
+        from ionocraft.runtime.threads import requested_threads, share
+
+        budget = requested_threads()
+        self.workers = int(workers) if workers is not None else budget
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.threads = int(threads) if threads is not None else share(self.workers)
+        if self.threads < 1:
+            raise ValueError(f"threads per worker must be >= 1, got {threads}")
+        self.timings: dict[str, UnitTiming] = {}
+        self._pool: Any = None
+
+    def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
+        import multiprocessing
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        ordered = sorted(jobs, key=lambda job: -job[0].cost)
+        if not ordered:
+            return
+        self._pool = ProcessPoolExecutor(
+            max_workers=min(self.workers, len(ordered)),
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker, initargs=(self.threads,))
+        pending = {self._pool.submit(timed_run_unit, unit, workdir, self.name): unit
+                   for unit, workdir in ordered}
+        try:
+            while pending:
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    unit = pending.pop(fut)
+                    result, self.timings[unit.key] = fut.result()
+                    yield unit, result
+        except BaseException:
+            self._terminate()
+            raise
+
+    def _terminate(self) -> None:
+        """Stop the workers now (an error or Ctrl-C): units resume from their checkpoints."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
 
 
 class RayExecutor:
@@ -67,7 +185,8 @@ class RayExecutor:
         address: a running cluster's address (``ray://host:10001`` or ``auto``); ``None``
             starts a local Ray instance for this process.
         num_cpus: CPUs for a local instance (default: all).
-        cpus_per_unit: CPUs each task reserves.
+        cpus_per_unit: CPUs each task reserves; its worker gets that many threads
+            (:func:`~ionocraft.runtime.threads.worker_env`), not the node's core count.
 
     The workdir paths must be on storage the workers share (true for a local instance).
     """
@@ -91,27 +210,46 @@ class RayExecutor:
             else:
                 kwargs["num_cpus"] = num_cpus
             ray.init(**kwargs)
-        self._remote = ray.remote(num_cpus=cpus_per_unit)(run_unit)
+        from ionocraft.runtime.threads import worker_env
 
-    def map(self, jobs: list[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
+        threads = max(1, int(cpus_per_unit))
+        self._remote = ray.remote(num_cpus=cpus_per_unit,
+                                  runtime_env={"env_vars": worker_env(threads)}
+                                  )(timed_run_unit)
+        self.timings: dict[str, UnitTiming] = {}
+
+    def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
         ray = self._ray
-        pending = {self._remote.remote(unit, workdir): unit for unit, workdir in jobs}
+        pending = {self._remote.remote(unit, workdir, self.name): unit
+                   for unit, workdir in jobs}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
                 unit = pending.pop(ref)
-                yield unit, ray.get(ref)
+                result, self.timings[unit.key] = ray.get(ref)
+                yield unit, result
 
     def close(self) -> None:
         if self._owns and self._ray.is_initialized():
             self._ray.shutdown()
 
 
-def make_executor(name: str, address: str | None = None) -> LocalExecutor | RayExecutor:
+Executor = LocalExecutor | ProcessExecutor | RayExecutor
+EXECUTORS = ("local", "processes", "ray")
+
+
+def make_executor(name: str, address: str | None = None, workers: int | None = None
+                  ) -> Executor:
+    """``local`` (this process), ``processes`` (``workers`` local processes, each its share
+    of the threads) or ``ray`` (at ``address``)."""
+    if address and name != "ray":
+        raise ValueError("--address only applies to --executor ray")
+    if workers is not None and name != "processes":
+        raise ValueError("--workers only applies to --executor processes")
     if name == "local":
-        if address:
-            raise ValueError("--address only applies to --executor ray")
         return LocalExecutor()
+    if name == "processes":
+        return ProcessExecutor(workers)
     if name == "ray":
         return RayExecutor(address)
-    raise ValueError(f"unknown executor {name!r}; choose 'local' or 'ray'")
+    raise ValueError(f"unknown executor {name!r}; choose from {EXECUTORS}")

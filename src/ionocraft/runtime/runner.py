@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ionocraft.runtime.executor import LocalExecutor, RayExecutor, Unit
+from ionocraft.runtime.executor import Executor, LocalExecutor, Unit
 from ionocraft.runtime.store import UnitStore, fingerprint
 
 log = logging.getLogger("ionocraft")
@@ -73,7 +74,7 @@ def unit_fingerprint(unit: Unit) -> str:
 
 
 def run_units(units: Sequence[Unit], store: UnitStore,
-              executor: LocalExecutor | RayExecutor, *, show_progress: bool = True,
+              executor: Executor, *, show_progress: bool = True,
               description: str = "units") -> dict[str, dict[str, Any]]:
     """Run every unit not already completed in ``store``; return all results by key.
 
@@ -119,6 +120,10 @@ def run_units(units: Sequence[Unit], store: UnitStore,
             base += unit.cost
             t = time.strftime("%H:%M:%S")
             store.put(unit.key, fps[unit.key], result)
+            timing = getattr(executor, "timings", {}).get(unit.key)
+            if timing is not None:
+                store.put_timing(unit.key, {**dataclasses.asdict(timing),
+                                             "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
             results[unit.key] = result
             log.info("completed %s at %s", unit.key, t)
             progress.update(task, completed=base, units=f"{done}/{len(todo)} units",

@@ -147,6 +147,36 @@ class UnitStore:
                 out[rec["key"]] = dict(rec["result"])
         return out
 
+    @property
+    def timings_path(self) -> Path:
+        return self.root / "timings.json"
+
+    def timings(self) -> dict[str, Any]:
+        """``{"units": {key: {wall_s, peak_rss_mib, executor, finished}}, "runs": [...]}``
+        as recorded (empty tables if none, or if the file is damaged: it is informational,
+        and the next write replaces it)."""
+        empty: dict[str, Any] = {"units": {}, "runs": []}
+        try:
+            data = read_json(self.timings_path)
+        except (OSError, CorruptFile):
+            return empty
+        if (not isinstance(data, dict) or not isinstance(data.get("units"), dict)
+                or not isinstance(data.get("runs"), list)):
+            return empty
+        return data
+
+    def put_timing(self, key: str, timing: dict[str, Any]) -> None:
+        """Record unit ``key``'s timing (replacing an earlier one)."""
+        data = self.timings()
+        data["units"][key] = timing
+        atomic_write_json(self.timings_path, data)
+
+    def put_run_timing(self, run: dict[str, Any]) -> None:
+        """Record one invocation's wall time (appended)."""
+        data = self.timings()
+        data["runs"].append(run)
+        atomic_write_json(self.timings_path, data)
+
     def put(self, key: str, config_fp: str, result: dict[str, Any]) -> None:
         atomic_write_json(self.path(key), {"key": key, "config_fingerprint": config_fp,
                                            "checksum": checksum(result), "result": result})

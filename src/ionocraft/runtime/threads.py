@@ -94,6 +94,8 @@ def apply(threads: int | None = None, *, force: bool = False) -> int:
     """
     n = requested_threads(threads)
     override = force or threads is not None
+    if threads is not None:  # the budget that pools and Ray workers share (share())
+        os.environ[ENV_OVERRIDE] = str(n)
     for var in THREAD_VARS:
         if override or var not in os.environ:
             os.environ[var] = str(n)
