@@ -19,11 +19,13 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
+# units of work run in parallel processes, one per CPU this process may use, each with its
+# share of the threads (ionocraft reproduce --executor processes)
 run: $(STAMP)
-	$(BIN)/ionocraft reproduce --out $(OUT)
+	$(BIN)/ionocraft reproduce --executor processes --out $(OUT)
 
 quick: $(STAMP)
-	$(BIN)/ionocraft reproduce --quick --out $(OUT)/quick
+	$(BIN)/ionocraft reproduce --quick --executor processes --out $(OUT)/quick
 
 demo: $(STAMP)
 	$(BIN)/ionocraft demo --out $(OUT)/demo
