@@ -315,3 +315,16 @@ def test_mbrl_print_config_round_trips(capsys):
     cfg = MBRLConfig.from_dict(printed)
     assert cfg.planner.name == "mppi" and cfg.model.ensemble == 2
     assert json.loads(json.dumps(cfg.to_dict())) == printed
+
+
+def test_mbrl_cli_set_table_merges_and_flags_win_over_planner_options():
+    from ionocraft.commands.mbrl import build_config
+
+    cfg = build_config(_mbrl_args(["--planner", "cem", "--horizon", "10", "--hidden", "32",
+                                   "--set", 'planner={"n_candidates": 50}',
+                                   "--set", 'model={"layers": 2}']))
+    assert (cfg.planner.name, cfg.planner.horizon, cfg.planner.n_candidates) == ("cem", 10, 50)
+    assert (cfg.model.hidden, cfg.model.layers) == (32, 2)
+    cfg = build_config(_mbrl_args(["--planner", "cem", "--planner-option", "iterations=3",
+                                   "--iterations", "5", "--planner-option", "n_elites=4"]))
+    assert cfg.planner.options == {"iterations": 5, "n_elites": 4}

@@ -139,3 +139,27 @@ def test_pendulum_example_planner_and_mbrl_loop():
     assert returns.shape == (3, 3)
     random_median, best_mpc = np.median(returns[0]), np.median(returns[1:], axis=1).max()
     assert best_mpc > random_median + 100, returns
+
+
+def test_env_loop_refuses_an_env_without_autoreset():
+    import gymnasium as gym
+
+    from ionocraft.mbrl.envs import run_env_mbrl
+
+    env = gym.make_vec("Pendulum-v1", num_envs=2, vectorization_mode="sync",
+                       vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.DISABLED})
+    with pytest.raises(ValueError, match="autoreset mode is DISABLED"):
+        run_env_mbrl(env, to_target, n_trials=0)
+    env.close()
+
+
+def test_models_of_wider_systems_take_explicit_indices_past_twelve():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(50, 14))
+    u = rng.uniform(-1, 1, size=(50, 2))
+    cfg = ModelConfig(hidden=8, layers=1, inputs=(0, 13), targets=(1, 12, 13))
+    dyn, _ = train_dynamics([Transitions(x, u, x + 0.01)], cfg, TrainConfig(epochs=1), [0])
+    assert (dyn.state_dim, dyn.action_dim) == (14, 2)
+    assert dyn.state_index.tolist() == [0, 13] and dyn.target_index.tolist() == [1, 12, 13]
+    with pytest.raises(ValueError, match=r"distinct values in \[0, 12\)"):
+        train_dynamics([Transitions(x[:, :12], u, x[:, :12])], cfg, TrainConfig(epochs=1), [0])

@@ -171,7 +171,11 @@ def test_process_executor_runs_units_in_workers_with_their_thread_share(tmp_path
     assert {r["tag"] for r in got.values()} == {"0", "1", "2", "3"}
     assert all(r["omp"] == "1" and r["budget"] == "1" and r["wait"] == "PASSIVE"
                for r in got.values())
-    assert len({r["pid"] for r in got.values()}) <= 2  # two workers at most
+    import os
+
+    # each unit in a fresh process (its peak memory its own), never this one
+    assert len({r["pid"] for r in got.values()}) == 4
+    assert os.getpid() not in {r["pid"] for r in got.values()}
     timings = store.timings()["units"]
     assert set(timings) == set(got) and all(t["executor"] == "processes" and t["wall_s"] >= 0
                                             for t in timings.values())

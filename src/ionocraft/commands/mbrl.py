@@ -142,7 +142,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="set",
                    help="any configuration key, dotted, e.g. --set planner.name=cem --set "
                         "train.lr=1e-3 --set planner.force_range_N=[0,5e-4] (repeatable; "
-                        "JSON values, else a string; applied after the flags above); "
+                        "JSON values, else a string; applied after the flags above, a table "
+                        "merged into them); "
                         "--print-config lists the keys")
     p.add_argument("--print-config", action="store_true",
                    help="print the effective configuration (JSON, every key) and exit")
@@ -178,7 +179,10 @@ def _key_values(items: list[str], flag: str) -> list[tuple[str, Any]]:
 
 
 def _put(tree: dict[str, Any], key: str, value: Any) -> None:
-    """Set dotted ``key`` in the nested dict ``tree``."""
+    """Set dotted ``key`` in the nested dict ``tree``; a table value is merged into what the
+    flags already set there (``--set 'model={"layers": 2}'`` keeps ``--hidden``)."""
+    from ionocraft.runtime.config import deep_merge
+
     *path, last = key.split(".")
     node = tree
     for i, part in enumerate(path):
@@ -186,6 +190,8 @@ def _put(tree: dict[str, Any], key: str, value: Any) -> None:
         if not isinstance(child, dict):
             raise ValueError(f"--set {key}: {'.'.join(path[:i + 1])} is not a table")
         node = child
+    if isinstance(value, dict) and isinstance(node.get(last), dict):
+        value = deep_merge(node[last], value)
     node[last] = value
 
 
@@ -218,18 +224,19 @@ def _print_digests(console: Any, dirs: list[Path]) -> None:
 
 
 def build_config(args: argparse.Namespace) -> Any:
-    """The run's :class:`~ionocraft.mbrl.MBRLConfig` from the flags, ``--planner-option`` and
-    ``--set`` (in that order), through :meth:`MBRLConfig.from_dict` -- the typed loader that
-    config files use: an unknown key, a wrong type or a bad value is a ``ConfigError`` naming
-    the key. Keys nobody set keep the dataclass defaults."""
+    """The run's :class:`~ionocraft.mbrl.MBRLConfig` from ``--planner-option``, the flags and
+    ``--set`` (later ones win: ``--iterations`` over ``--planner-option iterations=``, ``--set``
+    over both), through :meth:`MBRLConfig.from_dict` -- the typed loader that config files
+    use: an unknown key, a wrong type or a bad value is a ``ConfigError`` naming the key.
+    Keys nobody set keep the dataclass defaults."""
     from ionocraft.mbrl import MBRLConfig
 
     tree: dict[str, Any] = {}
+    for key, value in _key_values(args.planner_option, "--planner-option"):
+        _put(tree, f"planner.options.{key}", value)
     for name, value in vars(args).items():
         if name.startswith("cfg__") and value is not None:
             _put(tree, name[len("cfg__"):].replace("__", "."), value)
-    for key, value in _key_values(args.planner_option, "--planner-option"):
-        _put(tree, f"planner.options.{key}", value)
     for key, value in _key_values(args.set, "--set"):
         _put(tree, key, value)
     return MBRLConfig.from_dict(tree)

@@ -387,6 +387,26 @@ class RunMismatch(ValueError):
 _write_run_meta = write_run_meta  # the metadata file's format: ionocraft.runs
 
 
+def _memory_share(limit_gb: float | None, workers: int | None) -> float | None:
+    """Each of ``workers`` parallel units' share of the memory limit (GiB; None: the
+    environment's or this machine's, divided; 0 stays 0 = no check)."""
+    import os
+
+    from ionocraft.mbrl import MBRLConfig
+    from ionocraft.runtime.threads import requested_threads
+
+    n = workers if workers is not None else requested_threads()
+    if limit_gb is None:
+        env = os.environ.get("IONOCRAFT_MEMORY_LIMIT_GB", "").strip()
+        try:
+            limit_gb = float(env) if env else MBRLConfig._memory_here() / 2**30
+        except ValueError:
+            return None  # check_runnable reports the bad variable
+        if not limit_gb:
+            return None
+    return limit_gb / max(1, n) if limit_gb else limit_gb
+
+
 def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool = False,
               config: str | Path | None = None, executor: str = "local",
               address: str | None = None, show_progress: bool = True,
@@ -431,10 +451,13 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
     store = UnitStore(out)
     stored = store.check({u.key: unit_fingerprint(u) for u in every})
     if executor in ("local", "processes"):
+        limit = memory_limit_gb
+        if executor == "processes":  # units at once share the machine's memory
+            limit = _memory_share(memory_limit_gb, workers)
         for u in units:
             if u.key not in stored and "config" in u.kwargs:
                 try:
-                    MBRLConfig.from_dict(u.kwargs["config"]).check_runnable(memory_limit_gb)
+                    MBRLConfig.from_dict(u.kwargs["config"]).check_runnable(limit)
                 except ConfigError as exc:
                     raise ConfigError(f"unit {u.key}: {exc}") from None
     known = {u.key for u in every}

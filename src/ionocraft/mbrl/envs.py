@@ -13,7 +13,8 @@ are flat boxes: each of its R sub-environments is one agent with its own learned
   ``termination(x)``, and applies the first action of the best.
 * An episode of an agent ends when its env terminates or truncates, or after ``max_steps``;
   its transitions (including the last, whose next observation is the env's final one) are
-  kept. Both Gymnasium autoreset modes are handled.
+  kept. The next-step and same-step autoreset modes are handled; an env without autoreset
+  is refused (its sub-envs cannot end at different steps).
 
 Seeds: every draw of agent r in trial k comes from ``SeedSequence(seed, spawn_key=(r, k,
 purpose))`` (:mod:`ionocraft.seeding`): env reset seeds, random actions, planner samples and
@@ -89,7 +90,7 @@ def _fly(env: Any, act: Callable[[NDArray[np.float64], NDArray[np.int64]], Any],
     """One episode of every sub-env: transitions, returns, steps, terminated, planning ms."""
     r = env.num_envs
     obs, _ = env.reset(seed=seeds)
-    obs = np.asarray(obs, dtype=np.float64)
+    obs = np.array(obs, dtype=np.float64)  # copies: the env may reuse its buffers
     active = np.ones(r, dtype=bool)
     rows: list[list[tuple[Any, Any, Any]]] = [[] for _ in range(r)]
     ret = np.zeros(r)
@@ -105,12 +106,12 @@ def _fly(env: Any, act: Callable[[NDArray[np.float64], NDArray[np.int64]], Any],
         u[idx] = np.asarray(act(obs[idx], idx), dtype=np.float64).reshape(idx.size, -1)
         plan_s += time.perf_counter() - t0
         nxt, rew, terminated, truncated, info = env.step(u.astype(env.single_action_space.dtype))
-        nxt = np.asarray(nxt, dtype=np.float64)
+        nxt = np.array(nxt, dtype=np.float64)
         done = np.asarray(terminated, bool) | np.asarray(truncated, bool)
         final = nxt.copy()
         if "final_obs" in info:  # the same-step autoreset mode: nxt holds the reset obs
             for i in np.flatnonzero(done & np.asarray(info.get("_final_obs", done), bool)):
-                final[i] = np.asarray(info["final_obs"][i], dtype=np.float64)
+                final[i] = np.array(info["final_obs"][i], dtype=np.float64)
         for i in idx:
             rows[i].append((obs[i], u[i], final[i]))
             ret[i] += float(rew[i])
@@ -167,6 +168,11 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
     if not isinstance(env, gym.vector.VectorEnv):
         raise TypeError(f"env must be a gymnasium.vector.VectorEnv or a function making one, "
                         f"got {type(env).__name__}")
+    mode = getattr(env, "metadata", {}).get("autoreset_mode")
+    if getattr(mode, "name", mode) in ("DISABLED", "Disabled"):
+        raise ValueError("the vector env's autoreset mode is DISABLED: its sub-envs cannot "
+                         "end at different steps; make it with the default (next-step) or "
+                         "same-step autoreset mode")
     obs_low, _ = _box(env.single_observation_space, "observation")
     low, high = _box(env.single_action_space, "action")
     if not (np.isfinite(low).all() and np.isfinite(high).all()):
@@ -174,6 +180,10 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
                          "inside it)")
     model = model or ModelConfig()
     train = train or TrainConfig()
+    if termination is not None and model.ensemble > 1 and model.propagation != "mean":
+        raise ValueError(f"a termination function needs the ensemble's mean prediction; "
+                         f"propagation {model.propagation!r} with {model.ensemble} members "
+                         "works without one (termination=None)")
     r, d, a_dim = env.num_envs, obs_low.size, low.size
     mid = 0.5 * (low + high)
     run = EnvMBRLRun(data=[Transitions.empty(d, a_dim) for _ in range(r)])
@@ -192,9 +202,11 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
                                      for i in range(r)])
             train_s = time.perf_counter() - t0
             run.dynamics = dyn
-            fd = FunctionDynamics(dyn.predict, d, a_dim, n_robots=r, per_robot=True,
-                                  termination=termination)
-            mpc = PLANNERS[planner](fd, reward, horizon=horizon, n_candidates=n_candidates,
+            # without a termination the learned model rolls out itself (its ensemble
+            # propagation included); with one, its mean prediction steps FunctionDynamics
+            plan_model: Any = dyn if termination is None else FunctionDynamics(
+                dyn.predict, d, a_dim, n_robots=r, per_robot=True, termination=termination)
+            mpc = PLANNERS[planner](plan_model, reward, horizon=horizon, n_candidates=n_candidates,
                                     low=low, high=high,
                                     rng=[torch_generator(seed, i, trial, ACTION_STREAM)
                                          for i in range(r)], **(planner_options or {}))

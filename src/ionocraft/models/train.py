@@ -149,18 +149,22 @@ class ModelConfig:
         if self.propagation not in PROPAGATIONS:
             raise ValueError(f"unknown propagation {self.propagation!r}; choose from "
                              f"{PROPAGATIONS}")
-        input_index(self.inputs)
-        input_index(self.targets)
+        # any system's indices: the width they must fit is checked by indices(n_states) once
+        # the data say it; here, the smallest width they fit (at least the ionocraft's)
+        width = max([N_STATES] + [1 + int(i) for key in ("inputs", "targets")
+                                  if not isinstance(getattr(self, key), str)
+                                  for i in getattr(self, key)])
+        _, targets = self.indices(width)
         if self.angles not in ANGLE_MODES:
             raise ValueError(f"unknown angles mode {self.angles!r}; choose from {ANGLE_MODES}")
-        if self.angles == "kinematic" and not {9, 10, 11} <= set(self.target_index):
+        if self.angles == "kinematic" and not {9, 10, 11} <= set(targets):
             raise ValueError("angles = 'kinematic' needs the body rates (9, 10, 11) among the "
                              "targets")
         for key in ("state_scaling", "action_scaling", "target_scaling"):
             if getattr(self, key) not in SCALING_CHOICES:
                 raise ValueError(f"{key} must be one of {SCALING_CHOICES}, got "
                                  f"{getattr(self, key)!r}")
-        self.spec()  # validates init and the log-variance bounds
+        self.spec(width)  # validates init and the log-variance bounds
 
     @property
     def state_index(self) -> tuple[int, ...]:

@@ -58,11 +58,11 @@ class FunctionDynamics:
     def _step(self, x: torch.Tensor, u: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
         rp, n, d = x.shape
         if self.per_robot:
-            out = torch.as_tensor(self.dynamics(x, u, index), dtype=self.dtype)
+            out = torch.as_tensor(self.dynamics(x, u, index), dtype=self.dtype, device=x.device)
         else:
             out = torch.as_tensor(self.dynamics(x.reshape(rp * n, d),
                                                 u.reshape(rp * n, self.action_dim)),
-                                  dtype=self.dtype)
+                                  dtype=self.dtype, device=x.device)
         if out.numel() != rp * n * d:
             want = f"({rp}, {n}, {d})" if self.per_robot else f"({rp * n}, {d})"
             raise ValueError(f"dynamics returned shape {tuple(out.shape)}, expected {want} "
@@ -75,8 +75,8 @@ class FunctionDynamics:
                 index: torch.Tensor | Sequence[int] | None = None) -> torch.Tensor:
         """states (R', D), actions (R', N, H, A) -> summed reward (R', N) (see the module
         docstring)."""
-        x0 = torch.as_tensor(states, dtype=self.dtype)
         a = torch.as_tensor(actions, dtype=self.dtype)
+        x0 = torch.as_tensor(states, dtype=self.dtype, device=a.device)
         if a.ndim != 4 or a.shape[-1] != self.action_dim:
             raise ValueError(f"actions must be (R', N, H, {self.action_dim}), got shape "
                              f"{tuple(a.shape)}")
@@ -89,15 +89,16 @@ class FunctionDynamics:
         if idx.numel() != rp:
             raise ValueError(f"index names {idx.numel()} robots, states have {rp}")
         x = x0[:, None, :].expand(rp, n, self.state_dim).contiguous()
-        total = torch.zeros(rp, n, dtype=self.dtype)
-        alive = torch.ones(rp, n, dtype=torch.bool)
+        total = torch.zeros(rp, n, dtype=self.dtype, device=a.device)
+        alive = torch.ones(rp, n, dtype=torch.bool, device=a.device)
         for t in range(h):
             u = a[:, :, t]
             x = self._step(x, u, idx)
-            r = torch.as_tensor(reward(x, u), dtype=self.dtype).reshape(rp, n)
+            r = torch.as_tensor(reward(x, u), dtype=self.dtype, device=x.device).reshape(rp, n)
             total += torch.where(alive, r, torch.zeros_like(r))
             if self.termination is not None:
-                done = torch.as_tensor(self.termination(x), dtype=torch.bool).reshape(rp, n)
+                done = torch.as_tensor(self.termination(x), dtype=torch.bool,
+                                       device=x.device).reshape(rp, n)
                 alive = alive & ~done
         return total
 

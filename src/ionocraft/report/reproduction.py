@@ -262,23 +262,25 @@ def _run_time(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
 
     doc.add(Heading("Run time and memory"))
     timings = UnitStore(out).timings()
-    units = {k: t for k, t in timings["units"].items() if k in res}
+    units = {k: t for k, t in timings["units"].items() if k in res and isinstance(t, dict)
+             and isinstance(t.get("wall_s"), int | float)}
     if not units:
-        doc.add(Paragraph("*No timings recorded* (units stored by a version that did not "
+        doc.add(Paragraph("*No unit timings recorded* (units stored by a version that did not "
                           "record them)."))
-        return
-    flat = [{"unit": k, **t} for k, t in sorted(units.items(), key=lambda kv: -kv[1]["wall_s"])]
-    write_csv(out / "tables" / "unit_timings.csv", flat)
-    shown = flat[:15]
-    rows = [[r["unit"], f"{r['wall_s']:.1f}", f"{r['peak_rss_mib']:.0f}", str(r["executor"]),
-             str(r.get("finished", ""))] for r in shown]
-    total = sum(float(r["wall_s"]) for r in flat)
-    doc.add(Table(["unit", "wall (s)", "peak RSS (MiB)", "executor", "finished"], rows,
-                  caption=(f"The {len(shown)} longest of {len(flat)} timed units (all in "
-                           f"tables/unit_timings.csv); their unit times add up to "
-                           f"{total / 60:.1f} min. Peak RSS is that of the process that ran "
-                           "the unit (in-process: the run's peak so far).")))
-    runs = timings["runs"]
+    else:
+        flat = [{"unit": k, **t} for k, t in sorted(units.items(),
+                                                      key=lambda kv: -kv[1]["wall_s"])]
+        write_csv(out / "tables" / "unit_timings.csv", flat)
+        shown = flat[:15]
+        rows = [[r["unit"], f"{r['wall_s']:.1f}", f"{float(r.get('peak_rss_mib', 0)):.0f}",
+                 str(r.get("executor", "")), str(r.get("finished", ""))] for r in shown]
+        total = sum(float(r["wall_s"]) for r in flat)
+        doc.add(Table(["unit", "wall (s)", "peak RSS (MiB)", "executor", "finished"], rows,
+                      caption=(f"The {len(shown)} longest of {len(flat)} timed units (all in "
+                               f"tables/unit_timings.csv); their unit times add up to "
+                               f"{total / 60:.1f} min. Peak RSS is that of the process that "
+                               "ran the unit (in-process: the run's peak so far).")))
+    runs = [r for r in timings["runs"] if isinstance(r, dict)]
     if runs:
         doc.add(Table(["started", "wall (min)", "executor", "workers", "units run",
                        "peak RSS (MiB)"],

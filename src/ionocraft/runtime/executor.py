@@ -102,9 +102,8 @@ class LocalExecutor:
 
 
 def _init_worker(threads: int) -> None:
-    """A pool worker's start: its share of threads, set before torch or Numba load; logs
-    of the units go to the parent's stderr handler only at WARNING (the parent logs each
-    unit's completion in run.log)."""
+    """A pool worker's start: its share of threads, set before torch or Numba load (the
+    parent logs each unit's completion and timing)."""
     import os
 
     from ionocraft.runtime import threads as policy
@@ -116,8 +115,8 @@ def _init_worker(threads: int) -> None:
 class ProcessExecutor:
     """Runs units in ``workers`` local processes at once, each with ``threads`` threads
     (default :func:`~ionocraft.runtime.threads.share` of the budget), the costliest units
-    first (so the long ones do not start last). Results are the same as in-process: a unit
-    depends only on its arguments.
+    first (so the long ones do not start last), each in a fresh process (so its peak memory
+    is its own). Results are the same as in-process: a unit depends only on its arguments.
 
     Args:
         workers: processes at once (default: the thread budget, one thread each).
@@ -149,13 +148,14 @@ class ProcessExecutor:
         self._pool = ProcessPoolExecutor(
             max_workers=min(self.workers, len(ordered)),
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_worker, initargs=(self.threads,))
+            initializer=_init_worker, initargs=(self.threads,), max_tasks_per_child=1)
         pending = {self._pool.submit(timed_run_unit, unit, workdir, self.name): unit
                    for unit, workdir in ordered}
         try:
             while pending:
                 done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                for fut in done:
+                # the finished ones first, so that a failure beside them loses none
+                for fut in sorted(done, key=lambda f: f.exception() is not None):
                     unit = pending.pop(fut)
                     result, self.timings[unit.key] = fut.result()
                     yield unit, result
