@@ -158,6 +158,24 @@ def test_planning_path_equals_normalised_forward(rng):
     torch.testing.assert_close(fast, ref, rtol=0, atol=2e-5)
 
 
+def test_member_loop_planning_equals_the_batched_gemm(rng):
+    """The CPU planning path's one-GEMM-per-member loop predicts bit for bit what one batched
+    baddbmm does (so the speed-up changes no plan)."""
+    data = [Transitions(x, rng.uniform(0, 7.5e-4, size=(120, 4)), x + 0.01)
+            for x in (rng.normal(size=(120, 12)) for _ in range(3))]
+    dyn, _ = train_dynamics(data, ModelConfig(hidden=32, layers=3, ensemble=2),
+                            TrainConfig(epochs=1), [0, 1, 2])
+    x = torch.as_tensor(rng.normal(size=(3, 12)))
+    a = torch.as_tensor(rng.uniform(0, 7.5e-4, size=(3, 64, 4, 4)))
+    from ionocraft.rewards import get_reward
+
+    assert dyn.member_loop
+    loop = dyn.returns(x, a, get_reward("sliding"))
+    dyn.member_loop = False
+    batched = dyn.returns(x, a, get_reward("sliding"))
+    assert torch.equal(loop, batched)
+
+
 @pytest.mark.parametrize("propagation", ["mean", "random", "fixed"])
 def test_ensemble_propagation_modes(rng, propagation):
     data = [linear_data(rng, n=100)[0] for _ in range(2)]

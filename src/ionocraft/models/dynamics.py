@@ -129,6 +129,12 @@ class LearnedDynamics:
         self.angles = angles
         self.control_dt_s = float(control_dt_s)
         self._rhs: Any = None
+        self.member_loop = True
+        """Planning on the CPU: each member's layer as its own ``addmm`` instead of one
+        batched ``baddbmm`` -- bit-identical, and faster: one member's weights (250 x 250)
+        and activations (N x 250) stay in cache through its GEMM, where the batched call
+        streams all members' (measured, 25 robots, N = 500, H = 5, 1 thread: 543 vs
+        675-703 ms per planning step)."""
 
     # ------------------------------------------------------------------ helpers
     def members(self, index: torch.Tensor) -> torch.Tensor:
@@ -178,7 +184,11 @@ class LearnedDynamics:
                     self._buffers.clear()
                 buf = torch.empty(shape, device=self.device, dtype=self.dtype)
                 self._buffers[(k, shape)] = buf
-            torch.baddbmm(b, h, w, out=buf)
+            if self.member_loop and h.shape[0] > 1 and h.device.type == "cpu":
+                for i in range(h.shape[0]):  # one member's GEMM at a time, in cache
+                    torch.addmm(b[i], h[i], w[i], out=buf[i])
+            else:
+                torch.baddbmm(b, h, w, out=buf)
             if k < n_layers - 1:
                 if act == "relu":
                     buf.relu_()
