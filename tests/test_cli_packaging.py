@@ -42,7 +42,8 @@ def test_every_help_shows_defaults_and_no_rest_markup():
     # the sugar flags name the config key they set and its default, read from the dataclasses
     assert "--horizon N planning horizon H (control steps) (sets planner.horizon; default: 5)" \
         in flat
-    assert "(sets model.hidden; default: 250)" in flat and "--set KEY=VALUE" in flat
+    assert "(sets model.hidden; default: the --profile's, published: 250)" in flat
+    assert "--set KEY=VALUE" in flat
     assert "(default: None)" not in flat
     assert "    ionocraft mbrl --preset paper" in mbrl  # examples keep their layout
 

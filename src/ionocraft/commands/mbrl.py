@@ -115,6 +115,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         text = text.replace("{candidates}", candidates)
         default = _default(key)
         shown = "" if default is None else f"; default: {default}"
+        if default is not None and key.split(".")[0] in ("model", "train"):
+            shown = f"; default: the --profile's, {_default('profile')}: {default}"
         p.add_argument(flag, dest=_dest(key), type=kind, default=None, choices=_choices(key),
                        metavar={int: "N", float: "X"}.get(kind, "NAME") if _choices(key) is None
                        else None, help=f"{text} (sets {key}{shown})")
