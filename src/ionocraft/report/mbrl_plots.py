@@ -180,6 +180,8 @@ def plot_seed_curves(curves: dict[str, list[dict[str, Any]]], path: str | Path,
         integer_ticks(ax)
         ax.grid(alpha=0.3)
     axes[2].set_ylim(-3, 103)
+    lo0, hi0 = axes[0].get_ylim()
+    axes[0].set_ylim(lo0, lo0 + 1.55 * (hi0 - lo0))  # headroom: the legend above the data
     axes[0].legend(fontsize=6.5, frameon=False, loc="upper left")
     axes[2].legend(fontsize=6.5, frameon=False, loc="best")
     fig.suptitle(title or "MBRL over seeds: median of all flights, 95 % hierarchical "
