@@ -20,6 +20,7 @@ at a time writes a folder: a second one is refused, naming the first.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from pathlib import Path
 from typing import Any
@@ -80,6 +81,13 @@ def _choices(key: str) -> list[str] | None:
             "model.angles": list(ANGLE_MODES)}.get(key)
 
 
+@functools.lru_cache(maxsize=1)
+def _default_config() -> Any:
+    from ionocraft.mbrl import MBRLConfig
+
+    return MBRLConfig()
+
+
 def _default(key: str) -> Any:
     """A key's default as its dataclass declares it (model and train: the default
     profile's); None where it has none or derives it when the config is made (then the
@@ -90,7 +98,7 @@ def _default(key: str) -> Any:
 
     head, _, rest = key.partition(".")
     if head in ("model", "train"):
-        return getattr(getattr(MBRLConfig(), head), rest)
+        return getattr(getattr(_default_config(), head), rest)
     cls: Any = MBRLConfig
     for part in key.split("."):
         found = {f.name: f for f in dataclasses.fields(cls)}.get(part) if cls else None

@@ -388,23 +388,16 @@ _write_run_meta = write_run_meta  # the metadata file's format: ionocraft.runs
 
 
 def _memory_share(limit_gb: float | None, workers: int | None) -> float | None:
-    """Each of ``workers`` parallel units' share of the memory limit (GiB; None: the
-    environment's or this machine's, divided; 0 stays 0 = no check)."""
-    import os
-
+    """Each of ``workers`` parallel units' share of the memory limit in GiB
+    (:meth:`~ionocraft.mbrl.MBRLConfig.memory_limit_bytes` divided; 0 = no check)."""
     from ionocraft.mbrl import MBRLConfig
     from ionocraft.runtime.threads import requested_threads
 
+    limit = MBRLConfig.memory_limit_bytes(limit_gb)
+    if not limit:  # no check, or this machine's memory unknown
+        return 0.0 if limit is None else None
     n = workers if workers is not None else requested_threads()
-    if limit_gb is None:
-        env = os.environ.get("IONOCRAFT_MEMORY_LIMIT_GB", "").strip()
-        try:
-            limit_gb = float(env) if env else MBRLConfig._memory_here() / 2**30
-        except ValueError:
-            return None  # check_runnable reports the bad variable
-        if not limit_gb:
-            return None
-    return limit_gb / max(1, n) if limit_gb else limit_gb
+    return limit / 2**30 / max(1, n)
 
 
 def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool = False,

@@ -321,7 +321,6 @@ class MBRLConfig:
         device exists (``torch.cuda``), and :meth:`memory_estimate_bytes` fits in
         ``memory_limit_gb`` (default: the environment variable ``IONOCRAFT_MEMORY_LIMIT_GB``,
         else this machine's memory; 0 = no check). Raises ``ConfigError`` naming the key."""
-        import os
 
         from ionocraft.runtime.config import ConfigError
 
@@ -332,6 +331,28 @@ class MBRLConfig:
                 have = (f"cuda:0 .. cuda:{count - 1}" if count else "no CUDA device")
                 raise ConfigError(f"device: {self.device!r} is not available here ({have}; "
                                   "torch.cuda); use 'cpu'")
+        limit = self.memory_limit_bytes(memory_limit_gb)
+        if limit is None:
+            return
+        need = self.memory_estimate_bytes()
+        if limit and need > limit:
+            raise ConfigError(
+                f"n_robots = {self.n_robots}, n_trials = {self.n_trials}, max_steps = "
+                f"{self.max_steps}, planner.n_candidates = {self.planner.n_candidates}, "
+                f"model.hidden = {self.model.hidden}: the run needs about "
+                f"{need / 2**30:.1f} GiB of memory, more than the {limit / 2**30:.1f} GiB "
+                "available; make it smaller, or raise the limit (IONOCRAFT_MEMORY_LIMIT_GB, "
+                "ionocraft mbrl --memory-limit-gb; 0 = no check)")
+
+    @classmethod
+    def memory_limit_bytes(cls, memory_limit_gb: float | None = None) -> float | None:
+        """The memory a run may use, in bytes: ``memory_limit_gb``, else the environment
+        variable ``IONOCRAFT_MEMORY_LIMIT_GB``, else this machine's memory (0 if unknown);
+        None where the limit is 0 (no check). A bad value is a ``ConfigError``."""
+        import os
+
+        from ionocraft.runtime.config import ConfigError
+
         if memory_limit_gb is None:
             env = os.environ.get("IONOCRAFT_MEMORY_LIMIT_GB", "").strip()
             try:
@@ -343,18 +364,8 @@ class MBRLConfig:
             raise ConfigError(f"memory limit must be >= 0 GiB (0 = no check), got "
                               f"{memory_limit_gb!r}")
         if memory_limit_gb == 0:
-            return
-        limit = (memory_limit_gb * 2**30 if memory_limit_gb is not None
-                 else self._memory_here())
-        need = self.memory_estimate_bytes()
-        if limit and need > limit:
-            raise ConfigError(
-                f"n_robots = {self.n_robots}, n_trials = {self.n_trials}, max_steps = "
-                f"{self.max_steps}, planner.n_candidates = {self.planner.n_candidates}, "
-                f"model.hidden = {self.model.hidden}: the run needs about "
-                f"{need / 2**30:.1f} GiB of memory, more than the {limit / 2**30:.1f} GiB "
-                "available; make it smaller, or raise the limit (IONOCRAFT_MEMORY_LIMIT_GB, "
-                "ionocraft mbrl --memory-limit-gb; 0 = no check)")
+            return None
+        return memory_limit_gb * 2**30 if memory_limit_gb is not None else cls._memory_here()
 
     @staticmethod
     def _memory_here() -> float:
