@@ -22,7 +22,8 @@ CONDITIONS: dict[str, tuple[bool, bool]] = {
 """condition -> (inertia variation, random initial roll/pitch)."""
 
 PLANNER_NAMES = tuple(PLANNERS)
-DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500, "pattern": 0}
+DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500, "pattern": 0,
+                      "tracking": 0}
 """Candidates per iteration when a :class:`PlannerConfig` names none (CEM: 5 iterations x
 100, about random shooting's 500 per step; pattern: 0, its P phases x scales); Python, config
 files and the CLI all use these."""
@@ -88,12 +89,15 @@ class PlannerConfig:
         check_fields(self, "planner")
         check_number("planner.horizon", self.horizon, 1, self.LIMITS["horizon"], integer=True)
         check_number("planner.n_candidates", self.n_candidates,
-                     0 if self.name in ("constrained", "pattern") else 1,
+                     0 if self.name in ("constrained", "pattern", "tracking") else 1,
                      self.LIMITS["n_candidates"],
                      integer=True)
         if self.name == "pattern" and self.n_candidates:
             raise ConfigError("planner.n_candidates: the pattern planner's candidates are its "
                               "pattern's phases x scales; leave n_candidates at 0")
+        if self.name == "tracking" and self.n_candidates:
+            raise ConfigError("planner.n_candidates: the tracking planner samples nothing; "
+                              "leave n_candidates at 0")
         allowed = self.option_defaults(self.name)
         unknown = sorted(set(self.options) - set(allowed))
         if unknown:
@@ -276,7 +280,7 @@ class MBRLConfig:
         lo, hi = self.force_range_N
         # the pattern planner is checked on a stand-in pattern (its own takes an optimisation)
         size = ({"pattern": np.full((2, 4), lo)} if pc.name == "pattern"
-                else {"n_candidates": pc.n_candidates})
+                else {} if pc.name == "tracking" else {"n_candidates": pc.n_candidates})
         try:
             pc.planner_class(pc.name)(_StandIn(), self.reward, horizon=pc.horizon, low=lo,
                                       high=hi, rng=0, device="cpu", **size, **pc.options)

@@ -12,7 +12,14 @@ from numpy.typing import NDArray
 
 from ionocraft.mbrl.config import MBRLConfig
 from ionocraft.params import N_ACTIONS, N_STATES
-from ionocraft.planners import CEM, MPPI, ConstrainedShooting, PatternShooting, RandomShooting
+from ionocraft.planners import (
+    CEM,
+    MPPI,
+    ConstrainedShooting,
+    PatternShooting,
+    PatternTracking,
+    RandomShooting,
+)
 
 
 class Controller:
@@ -144,6 +151,9 @@ def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Gene
     if pc.name == "constrained":
         return ConstrainedShooting(model, config.reward, primitives=primitive_set(pc.primitives),
                                    n_candidates=pc.n_candidates or None, **common, **opts)
+    if pc.name == "tracking":
+        return PatternTracking(model, config.reward, preset=config.preset, low=lo, high=hi,
+                               **common, **opts)
     if pc.name == "pattern":
         return PatternShooting(model, config.reward, preset=config.preset, low=lo, high=hi,
                                **common, **opts)

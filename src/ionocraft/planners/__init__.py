@@ -11,9 +11,11 @@ robots are planned with it (batched planning == per-robot planning).
 
 Modules: :mod:`~.random_shooting` (paper), :mod:`~.constrained` (discrete primitives, paper's
 mimic experiment), :mod:`~.cem`, :mod:`~.mppi`, :mod:`~.pattern` (the yaw-limit pattern at
-every phase and amplitude), :mod:`~.oracle` (true-dynamics rollouts), :mod:`~.function`
-(your own system's dynamics function as a model: random shooting, CEM and MPPI take their
-state and action sizes from the model, so they plan for any system).
+every phase and amplitude), :mod:`~.tracking` (no sampling: the limit pattern tracked by PD,
+each robot's torque gains identified from its model), :mod:`~.oracle` (true-dynamics
+rollouts), :mod:`~.function` (your own system's dynamics function as a model: random
+shooting, CEM and MPPI take their state and action sizes from the model, so they plan for
+any system).
 """
 
 from __future__ import annotations
@@ -61,10 +63,12 @@ from ionocraft.planners.mppi import MPPI  # noqa: E402
 from ionocraft.planners.oracle import TrueDynamics  # noqa: E402
 from ionocraft.planners.pattern import PatternShooting  # noqa: E402
 from ionocraft.planners.random_shooting import RandomShooting  # noqa: E402
+from ionocraft.planners.tracking import PatternTracking  # noqa: E402
 
 PLANNERS: dict[str, type] = {"random": RandomShooting, "constrained": ConstrainedShooting,
-                             "cem": CEM, "mppi": MPPI, "pattern": PatternShooting}
+                             "cem": CEM, "mppi": MPPI, "pattern": PatternShooting,
+                             "tracking": PatternTracking}
 
 __all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "FunctionDynamics",
-           "PatternShooting", "Planner", "RandomShooting", "RolloutModel", "TrueDynamics",
-           "make_generators"]
+           "PatternShooting", "PatternTracking", "Planner", "RandomShooting", "RolloutModel",
+           "TrueDynamics", "make_generators"]

@@ -1,0 +1,167 @@
+"""The tracking planner (issue 11): identified torque gains, the rescaled feed-forward, the
+tracked flight, errors, and the planner inside the MBRL loop."""
+
+import numpy as np
+import pytest
+import torch
+
+from ionocraft.control.periodic import PeriodicPattern
+from ionocraft.control.stabilised import SIGN_X, SIGN_Y
+from ionocraft.params import PAPER
+from ionocraft.planners import PatternTracking, TrueDynamics
+from ionocraft.robots import RobotBatch
+from ionocraft.sim import BatchSimulator
+
+
+@pytest.fixture(scope="module")
+def pattern():
+    """A short bracket-like loop (P = 20): pitch pair and roll pair a quarter period apart."""
+    h = PAPER.hover_force_N
+    d = 0.08e-3
+    p = 20
+    t = np.arange(p)
+    sq_y = np.where((t // 5) % 4 < 2, 1.0, -1.0)         # pitch torque sign
+    sq_x = np.roll(sq_y, 5)                                # roll leads by a quarter period
+    f = h + d * (sq_x[:, None] * SIGN_X[None] + sq_y[:, None] * SIGN_Y[None]) / 2
+    return PeriodicPattern(f[:10] * 0 + h, f, PAPER.control_dt_s)
+
+
+@pytest.fixture(scope="module")
+def varied():
+    return RobotBatch.sample(PAPER, 4, np.random.default_rng(3))
+
+
+def _true_ratio(robots):
+    return robots.inertia[:, [0, 1], [0, 1]] / PAPER.inertia[[0, 1], [0, 1]]
+
+
+def test_identification_recovers_each_robots_inertia(varied, pattern):
+    """omega' = tau / I: one step from rest gives the slope dt / I exactly (true model)."""
+    pl = PatternTracking(TrueDynamics(PAPER, varied), pattern=pattern)
+    ratio = pl.identify_gains()
+    np.testing.assert_allclose(ratio, _true_ratio(varied), rtol=1e-6)
+    assert np.ptp(ratio) > 0.05          # the robots do differ
+    off = PatternTracking(TrueDynamics(PAPER, varied), pattern=pattern, identify=False)
+    np.testing.assert_array_equal(off.identify_gains(), np.ones((4, 2)))
+
+
+def test_on_the_reference_the_feed_forward_is_the_pattern_rescaled(varied, pattern):
+    pl = PatternTracking(TrueDynamics(PAPER, varied), pattern=pattern, high=0.75e-3)
+    pl.plan(np.zeros((4, 12)))           # prepares (identification, reference)
+    for k in (1, 7, 13):
+        pl.step_count = k
+        f = pl.plan(np.repeat(pl._ref[k][None], 4, axis=0))
+        ff = pl._forces[k]
+        a = PAPER.torque_arm_m
+        np.testing.assert_allclose(f @ SIGN_X * a, pl.gain_ratio[:, 0] * (ff @ SIGN_X * a),
+                                   rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(f @ SIGN_Y * a, pl.gain_ratio[:, 1] * (ff @ SIGN_Y * a),
+                                   rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(f.sum(1), ff.sum(), rtol=1e-12)   # collective kept
+
+
+def _fly(planner, robots, steps, noise=0.0):
+    sim = BatchSimulator(PAPER, robots, noise_std=noise, rng=np.random.default_rng(0))
+    sim.reset(np.zeros((len(robots), 12)))
+    planner.reset()
+    err = np.zeros(len(robots))
+    for _ in range(steps):
+        ref = planner._ref[min(planner.step_count, len(planner._ref) - 1)] \
+            if planner._ref is not None else np.zeros(12)
+        err = np.maximum(err, np.abs(sim.state[:, [4, 5]] - ref[[4, 5]]).max(1))
+        x = sim.step(planner.plan(sim.state))
+    return x, err
+
+
+def test_identified_robots_fly_the_nominal_loop_closer(varied, pattern):
+    """Noise-free: with the identified gains every varied robot follows the nominal
+    attitude trajectory far closer than with the nominal gains, and yaws the same way."""
+    model = TrueDynamics(PAPER, varied)
+    x_id, err_id = _fly(PatternTracking(model, pattern=pattern, natural_frequency_rad_s=4.0),
+                        varied, 30)
+    x_no, err_no = _fly(PatternTracking(model, pattern=pattern, identify=False,
+                                        natural_frequency_rad_s=4.0), varied, 30)
+    assert err_id.max() < 0.2 * err_no.max()
+    assert err_id.max() < np.radians(0.05)
+    nominal = PatternTracking(TrueDynamics(PAPER, RobotBatch.nominal(PAPER, 1)),
+                              pattern=pattern)
+    x_nom, _ = _fly(nominal, RobotBatch.nominal(PAPER, 1), 30)
+    assert np.all(np.sign(x_id[:, 3]) == np.sign(x_nom[0, 3]))
+
+
+def test_steps_past_the_first_period_fold_back_into_it(pattern):
+    pl = PatternTracking(TrueDynamics(PAPER, RobotBatch.nominal(PAPER, 1)), pattern=pattern)
+    s, p = pattern.startup_steps, pattern.period_steps
+    x = np.zeros((1, 12))
+    pl.step_count = s + 3
+    a = pl.plan(x)
+    pl.step_count = s + 3 + 7 * p
+    np.testing.assert_array_equal(pl.plan(x), a)
+
+
+class _Flat:
+    """A model that predicts no response to torque."""
+
+    n_robots = 2
+
+    def returns(self, states, actions, reward, index=None):
+        return torch.zeros(actions.shape[0], actions.shape[1])
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"authority": 0.0}, "authority must be in"),
+    ({"authority": 1.5}, "authority must be in"),
+    ({"window_deg": 95.0}, "window_deg must be in"),
+    ({"natural_frequency_rad_s": -1.0}, "must be >= 0"),
+    ({"low": 0.2e-3}, "hover force"),
+])
+def test_bad_arguments(kw, match, pattern):
+    with pytest.raises(ValueError, match=match):
+        PatternTracking(_Flat(), pattern=pattern, **kw)
+
+
+def test_a_model_without_a_torque_response_flies_the_nominal_gains(pattern, caplog):
+    pl = PatternTracking(_Flat(), pattern=pattern)
+    with caplog.at_level("WARNING", logger="ionocraft"):
+        pl.plan(np.zeros((2, 12)))
+    assert "no positive roll/pitch response to torque for robot(s) [0, 1]" in caplog.text
+    np.testing.assert_array_equal(pl.gain_ratio, np.ones((2, 2)))
+    assert np.isnan(pl.identified_ratio).all()
+    with pytest.raises(ValueError, match="model must provide"):
+        PatternTracking(object(), pattern=pattern)
+    ok = PatternTracking(TrueDynamics(PAPER, RobotBatch.nominal(PAPER, 2)), pattern=pattern)
+    with pytest.raises(ValueError, match=r"states must be \(2, 12\)"):
+        ok.plan(np.zeros((2, 11)), [0, 1])
+
+
+def test_config_takes_the_tracking_planner_and_checks_it():
+    from ionocraft.mbrl import MBRLConfig, PlannerConfig
+    from ionocraft.runtime.config import ConfigError
+
+    cfg = MBRLConfig(planner=PlannerConfig("tracking", options={"window_deg": 14.0,
+                                                                "authority": 0.7}))
+    assert cfg.planner.n_candidates == 0
+    with pytest.raises(ConfigError, match="samples nothing"):
+        PlannerConfig("tracking", n_candidates=10)
+    with pytest.raises(ConfigError, match=r"unknown option\(s\) \['scales'\]"):
+        PlannerConfig("tracking", options={"scales": [1.0]})
+    with pytest.raises(ConfigError, match="authority must be in"):
+        MBRLConfig(planner=PlannerConfig("tracking", options={"authority": 2.0}))
+
+
+def test_tracking_in_the_mbrl_loop_is_deterministic(monkeypatch, pattern, one_torch_thread):
+    """Learned grey-box model, identified gains, two runs give the same flights."""
+    import ionocraft.planners.tracking as tr
+    from conftest import tiny_mbrl_config
+    from ionocraft.mbrl import PlannerConfig, run_mbrl
+    from ionocraft.models import ModelConfig
+
+    monkeypatch.setattr(tr, "tracked_schedule", lambda *a, **k: pattern)
+    cfg = tiny_mbrl_config(planner=PlannerConfig("tracking"), reward="progress@20",
+                           model=ModelConfig(hidden=8, layers=1, angles="kinematic"),
+                           condition="nominal")
+    a = run_mbrl(cfg)
+    b = run_mbrl(cfg)
+    ya = [r["psi_end_deg"] for r in a.records]
+    assert ya == [r["psi_end_deg"] for r in b.records]
+    assert {r["controller"] for r in a.records} == {"random_actions", "mbrl_tracking"}
