@@ -284,6 +284,9 @@ def test_bad_window(window):
     ({"force_range": (0.0, 1.0)}, "force range"),
     ({"horizon_s": 0.005}, "horizon_s"),
     ({"starts": 0}, "starts"),
+    ({"authority": 0.0}, "authority"),
+    ({"authority": 1.2}, "authority"),
+    ({"authority": 0.1}, "hover force"),   # 0.1 x 0.75 mN is below hover (0.12 mN)
 ])
 def test_bad_arguments(kw, match):
     args = {"preset": "paper", "window_deg": 10.0, **kw}
@@ -304,6 +307,25 @@ def test_cli_bad_window_and_json():
     (row,) = out["rows"]
     assert row["window_deg"] == 10 and row["collective"] == "free"
     assert len(row["pattern"]["period_N"]) == row["period_steps"] == 4
+
+
+def test_authority_keeps_the_pattern_inside_its_share_of_the_range():
+    """The pattern is optimised over (lo, lo + K (hi - lo)); the noisy flights' feedback
+    keeps the whole range and runs at the requested natural frequency."""
+    kw = {"periods": [20], "starts": 1, "maxiter": 15, "horizon_s": 2.0}
+    full = yl.yaw_limit("paper", 3.0, "free", **kw)
+    part = yl.yaw_limit("paper", 3.0, "free", authority=0.5, noise_flights=3,
+                        feedback_rad_s=12.0, **kw)
+    lo, hi = PAPER.planner_force_range_N
+    assert part.force_range_N == pytest.approx((lo, lo + 0.5 * (hi - lo)))
+    f = np.concatenate([part.pattern.startup_N, part.pattern.period_N])
+    assert f.min() >= lo - 1e-12 and f.max() <= lo + 0.5 * (hi - lo) + 1e-12
+    assert part.claimed_respected
+    # half the angular acceleration: the limit scales as alpha^0.5 by law (4)
+    assert part.yaw_rate_deg_s < full.yaw_rate_deg_s
+    assert part.predicted_deg_s == pytest.approx(full.predicted_deg_s * math.sqrt(0.5),
+                                                 rel=1e-9)
+    assert part.robustness["natural_frequency_rad_s"] == 12.0
 
 
 # ------------------------------------------------------------------------ paper-scale runs

@@ -47,6 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise-flights", type=int, default=0, metavar="N",
                    help="also fly the pattern N times under the preset's noise with PD "
                         "tracking (crash rate, yaw kept, noise-only null)")
+    p.add_argument("--authority", type=float, default=1.0, metavar="K",
+                   help="share of the force range the pattern may use (0 < K <= 1; the "
+                        "noisy flights' feedback keeps the whole range) (default 1)")
+    p.add_argument("--feedback", type=float, metavar="W_N",
+                   help="natural frequency (rad/s) of the noisy flights' PD tracking "
+                        "(default 4 for paper, 40 for physical)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON only (with the patterns)")
     p.set_defaults(func=run)
@@ -68,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     rows = yaw_limit_rows(args.preset, tuple(args.window), tuple(args.collective), args.seed,
                           enforce=tuple(args.enforce), noise_flights=args.noise_flights,
                           periods=args.periods, starts=args.starts, maxiter=args.maxiter,
-                          force_range=args.force_range)
+                          force_range=args.force_range, authority=args.authority,
+                          feedback_rad_s=args.feedback)
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps({"preset": args.preset, "seed": args.seed, "wall_s": wall,
@@ -86,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         t.add_column(name)
     noisy = args.noise_flights > 0
     if noisy:
-        for name in ("crash", "yaw kept deg/s", "null deg/s"):
+        for name in ("crash", "signed yaw deg/s", "median max angle deg", "null deg/s"):
             t.add_column(name)
     for r in rows:
         cells = [f"{r['window_deg']:g}", r["collective"], r["enforce"],
@@ -98,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
         if noisy:
             rb = r["robustness"]
             cells += [f"{rb['tracked']['crash_rate']:.0%}",
-                      f"{rb['tracked']['yaw_deg_s_survivors']:.1f}",
+                      f"{rb['tracked']['signed_yaw_deg_s_all']:+.1f}",
+                      f"{rb['tracked']['max_attitude_deg_median']:.1f}",
                       f"{rb['null']['yaw_deg_s_all']:.1f}"]
         t.add_row(*cells)
     con.print(t)

@@ -1223,7 +1223,8 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
               periods: list[int] | None = None, n_periods: int = 3, starts: int = 2,
               maxiter: int = 60, startup_fraction: float = 0.5, seed: int = 0,
               horizon_s: float = 10.0, force_range: str | tuple[float, float] = "planner",
-              noise_flights: int = 0, extend: int = 4) -> YawLimitResult:
+              noise_flights: int = 0, extend: int = 4, authority: float = 1.0,
+              feedback_rad_s: float | None = None) -> YawLimitResult:
     """The highest yaw rate sustained inside the window, verified in ``BatchSimulator``.
 
     Args:
@@ -1245,11 +1246,20 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
         force_range: ``"planner"`` (``params.planner_force_range_N``), ``"actuator"``
             (0 .. ``max_force_N``) or (lo, hi) in N.
         noise_flights: if > 0, also run :func:`robustness` with this many noisy flights.
+        authority: share of the force range the pattern may use: it is optimised over
+            (lo, lo + authority (hi - lo)), while the feedback of :func:`robustness` keeps the
+            whole range (lo, hi) -- headroom for tracking under noise.
+        feedback_rad_s: w_n of that feedback (default: 4 rad/s for ``paper``, 40 for
+            ``physical``).
     """
     t_start = time.perf_counter()
     _check_inputs(window_deg, collective, enforce)
     params = get_preset(preset)
-    act = actuation_for(params, force_range)
+    full = actuation_for(params, force_range)
+    if not 0.0 < authority <= 1.0:
+        raise ValueError(f"authority must be in (0, 1], got {authority}")
+    act = full if authority == 1.0 else actuation_for(
+        params, (full.lo, full.lo + authority * full.span))
     if starts < 1 or maxiter < 1 or n_periods < 1:
         raise ValueError("starts, maxiter and n_periods must be >= 1")
     n_steps = horizon_s / params.control_dt_s
@@ -1373,7 +1383,8 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
         pattern=pattern, notes=notes)
     if noise_flights > 0:
         result.robustness = robustness(params, pattern, noise_flights, seed,
-                                       horizon_steps=n_steps, force_range=(act.lo, act.hi))
+                                       horizon_steps=n_steps, force_range=(full.lo, full.hi),
+                                       natural_frequency_rad_s=feedback_rad_s)
     result.wall_s = time.perf_counter() - t_start
     return result
 

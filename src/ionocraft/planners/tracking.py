@@ -64,9 +64,8 @@ def tracked_schedule(preset: str, window_deg: float, authority: float, collectiv
     the yaw limit over the range (lo, lo + authority (hi - lo)) (cached per process)."""
     from ionocraft.control.yaw_limit import yaw_limit
 
-    lo, hi = force_range
-    return yaw_limit(preset, window_deg, collective, starts=1,
-                     force_range=(lo, lo + authority * (hi - lo))).pattern
+    return yaw_limit(preset, window_deg, collective, starts=1, force_range=force_range,
+                     authority=authority).pattern
 
 
 class PatternTracking:
