@@ -108,12 +108,73 @@ class _Flat:
         return torch.zeros(actions.shape[0], actions.shape[1])
 
 
+@pytest.fixture(scope="module")
+def closed():
+    """A real limit pattern whose orbit closes (3 deg window, one period of 20 steps)."""
+    from ionocraft.control.yaw_limit import yaw_limit
+
+    return yaw_limit("paper", 3.0, "free", periods=[20], starts=1, maxiter=15,
+                     horizon_s=2.0).pattern
+
+
+def test_a_closed_orbit_is_tracked_exactly_past_the_first_period(closed):
+    """Nominal robot, no noise: three periods past the start-up the tracked flight is the
+    open-loop schedule's flight (the reference folds back into the period, the PD stays 0)."""
+    from ionocraft.control.yaw_limit import fly
+
+    robot = RobotBatch.nominal(PAPER, 1)
+    pl = PatternTracking(TrueDynamics(PAPER, robot), pattern=closed)
+    n = closed.startup_steps + 3 * closed.period_steps
+    sim = BatchSimulator(PAPER, robot, noise_std=0.0)
+    sim.reset(np.zeros((1, 12)))
+    states = [sim.state[0].copy()]
+    for _ in range(n):
+        states.append(sim.step(pl.plan(sim.state))[0].copy())
+    assert pl.orbit_gap < 1e-9
+    open_loop = fly(PAPER, closed.schedule(n))["ctrl"]
+    np.testing.assert_allclose(np.array(states)[:, 3:6], open_loop[:, 3:6], atol=1e-9)
+    assert abs(open_loop[-1, 3]) > 0          # it yaws
+
+
+def test_an_orbit_that_does_not_close_is_reported(pattern, caplog):
+    pl = PatternTracking(TrueDynamics(PAPER, RobotBatch.nominal(PAPER, 1)), pattern=pattern)
+    with caplog.at_level("WARNING", logger="ionocraft"):
+        pl.plan(np.zeros((1, 12)))
+    assert "orbit does not close" in caplog.text and pl.orbit_gap > 1e-3
+
+
+def test_a_learned_model_identifies_the_inertia(one_torch_thread):
+    """The published model trained on 300 random-action steps per robot: I_hat / I within
+    5 % of the truth for robots whose inertia differs by up to 15 %."""
+    from ionocraft.models import Transitions, get_profile, train_dynamics
+
+    robots = RobotBatch.sample(PAPER, 2, np.random.default_rng(3))
+    rng = np.random.default_rng(0)
+    sim = BatchSimulator(PAPER, robots, noise_std=0.0)
+    s, a, n = [], [], []
+    for _ in range(10):
+        sim.reset(np.zeros((2, 12)))
+        for _ in range(30):
+            u = rng.uniform(0, 0.75e-3, (2, 4))
+            s.append(sim.state.copy())
+            a.append(u)
+            n.append(sim.step(u).copy())
+    s, a, n = (np.stack(v, 1) for v in (s, a, n))
+    dyn, _ = train_dynamics([Transitions(s[i], a[i], n[i]) for i in range(2)],
+                            *get_profile("published"), [0, 1])
+    est = PatternTracking(dyn, pattern=None).identify_gains()
+    np.testing.assert_allclose(est, _true_ratio(robots), rtol=0.05)
+
+
 @pytest.mark.parametrize("kw, match", [
     ({"authority": 0.0}, "authority must be in"),
     ({"authority": 1.5}, "authority must be in"),
     ({"window_deg": 95.0}, "window_deg must be in"),
     ({"natural_frequency_rad_s": -1.0}, "must be >= 0"),
     ({"low": 0.2e-3}, "hover force"),
+    ({"high": 0.1e-3}, "hover force"),
+    ({"damping": -0.1}, "must be >= 0"),
+    ({"collective": "climb"}, "unknown collective"),
 ])
 def test_bad_arguments(kw, match, pattern):
     with pytest.raises(ValueError, match=match):

@@ -279,8 +279,9 @@ class MBRLConfig:
 
         lo, hi = self.force_range_N
         # the pattern planner is checked on a stand-in pattern (its own takes an optimisation)
-        size = ({"pattern": np.full((2, 4), lo)} if pc.name == "pattern"
-                else {} if pc.name == "tracking" else {"n_candidates": pc.n_candidates})
+        size = ({"pattern": np.full((2, 4), lo), "preset": self.preset} if pc.name == "pattern"
+                else {"preset": self.preset} if pc.name == "tracking"
+                else {"n_candidates": pc.n_candidates})
         try:
             pc.planner_class(pc.name)(_StandIn(), self.reward, horizon=pc.horizon, low=lo,
                                       high=hi, rng=0, device="cpu", **size, **pc.options)

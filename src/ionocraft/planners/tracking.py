@@ -2,11 +2,13 @@
 torque gains identified from its model.
 
 No sampling. The controller is one periodic pattern (:func:`ionocraft.control.yaw_limit.
-yaw_limit` of window ``window_deg``, its differential thrust limited to a share ``authority``
-of the force range so that feedback keeps headroom) and PD tracking of the pattern's
-noise-free attitude trajectory (:class:`ionocraft.control.periodic.PeriodicPatternController`).
-What comes from the model is how strongly each robot turns: with I_xx = I_yy and omega_z = 0
-the roll/pitch rates obey exactly
+yaw_limit` of window ``window_deg``, optimised over the share ``authority`` of the force range,
+(lo, lo + authority (hi - lo)), so that the feedback keeps headroom at the top of every
+thruster's range; a thruster the pattern holds at lo still cannot go lower) and PD tracking
+of the pattern's noise-free attitude trajectory (as
+:class:`ionocraft.control.periodic.PeriodicPatternController`). What comes from the model is
+how strongly each robot turns: from rest, with one axis excited at a time, the roll/pitch
+rates obey exactly
 
     omega_x' = tau_x / I_xx,     omega_y' = tau_y / I_yy                     (rad/s^2, N m)
 
@@ -22,12 +24,13 @@ positive response flies with k = 1, with a warning). The robot's controller is t
     a_x = -(w_n^2 (phi - phi_ref) + 2 zeta w_n (omega_x - omega_x,ref))   (and theta, omega_y)
 
 clipped to the force range. The first term rescales the pattern's torques so that a robot of
-inertia I_hat flies the nominal robot's attitude trajectory exactly; the second is PD around
-that trajectory designed on I_hat. A robot whose model is right flies the pattern as the
-nominal robot does; the model's error shows up as loop amplitude (a too-large loop leaves the
-window). Any rollout model works: the learned models, or :class:`~ionocraft.planners.oracle.
-TrueDynamics` (the oracle: exact inertia). The reward is not used (the pattern is the
-objective's optimum already); the horizon is one step (the identification's).
+inertia I_hat flies the nominal robot's attitude trajectory (exactly where nothing clips and
+I_xx = I_yy; with I_xx != I_yy the gyroscopic term (I_xx - I_yy) omega_x omega_y / I_zz makes
+a small omega_z); the second is PD around that trajectory designed on I_hat. The model's error
+shows up as loop amplitude (a too-large loop leaves the window). Any rollout model works: the
+learned models, or :class:`~ionocraft.planners.oracle.TrueDynamics` (the oracle: exact
+inertia). The reward and the horizon are not used (the pattern is the objective's optimum
+already; the identification looks one step ahead).
 """
 
 from __future__ import annotations
@@ -86,7 +89,8 @@ class PatternTracking:
             the limit pattern of ``window_deg`` and ``authority`` (which takes an
             optimisation of about a minute, cached per process).
         collective, preset: which limit pattern; ``low``/``high``: the force range (N).
-        horizon, rng, device: planner interface (unused beyond validation).
+        horizon, rng, device: accepted for the planner interface and ignored (the
+            identification is one step; the controller draws nothing).
     """
 
     def __init__(self, model: Any, reward: str | Reward = "progress@20", *,
@@ -106,6 +110,10 @@ class PatternTracking:
             raise ValueError(f"authority must be in (0, 1], got {authority}")
         if not (float(natural_frequency_rad_s) >= 0.0 and float(damping) >= 0.0):
             raise ValueError("natural_frequency_rad_s and damping must be >= 0")
+        from ionocraft.control.yaw_limit import COLLECTIVES
+
+        if collective not in COLLECTIVES:
+            raise ValueError(f"unknown collective {collective!r}; choose from {COLLECTIVES}")
         lo, hi = float(np.min(low)), float(np.max(high))
         params = get_preset(preset)
         if not lo < params.hover_force_N < hi:
@@ -130,6 +138,8 @@ class PatternTracking:
         self._ref: NDArray[np.float64] | None = None
         self._torques: NDArray[np.float64] | None = None
         self.step_count = 0
+        self.orbit_gap: float | None = None
+        """max |x(S + P) - x(S)| of roll, pitch and their rates on the reference (closure)."""
 
     # ------------------------------------------------------------------ identification
     def probe_torque(self) -> float:
@@ -159,8 +169,8 @@ class PatternTracking:
                 return x[..., _col]
 
             states = torch.zeros(r, N_STATES, dtype=torch.float64)
-            w = np.asarray(torch.as_tensor(self.model.returns(states, cand, rate,
-                                                              torch.arange(r))).double())
+            ret = torch.as_tensor(self.model.returns(states, cand, rate, torch.arange(r)))
+            w = ret.detach().double().cpu().numpy()
             centred = fr - fr.mean()
             slopes[:, axis] = (w - w.mean(1, keepdims=True)) @ centred / (centred @ centred)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -183,6 +193,14 @@ class PatternTracking:
         # (a later step folds back into the period, whose orbit closes to ~1e-13)
         forces = self.pattern.schedule(self.pattern.startup_steps + self.pattern.period_steps)
         ref = fly(self.params, forces)["ctrl"]
+        s, p = self.pattern.startup_steps, self.pattern.period_steps
+        gap = float(np.abs(ref[s + p, [THETA, PHI, OMEGA_X, OMEGA_Y]]
+                           - ref[s, [THETA, PHI, OMEGA_X, OMEGA_Y]]).max())
+        if gap > 1e-6:
+            log.warning("tracking: the pattern's orbit does not close (roll/pitch or their "
+                        "rates differ by %.3g after one period); the reference jumps once "
+                        "per period", gap)
+        self.orbit_gap = gap
         self._forces, self._ref = forces, ref
         a = self.params.torque_arm_m
         self._torques = np.stack([forces @ SIGN_X * a, forces @ SIGN_Y * a], -1)  # (n, 2)
