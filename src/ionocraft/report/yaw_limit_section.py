@@ -201,7 +201,9 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
                     "reward_window_deg": reward_window_deg(trials[0]["reward"])}
             groups = [(f"{run}: learned, trials {first}-{last}",
                        [t for t in trials if int(t["trial"]) >= max(first, 1)]),
-                      (f"{run}: oracle MPC (true model)", refs)]
+                      (f"{run}: " + ("oracle, exact inertia (true model)"
+                                     if any(t["controller"] == "mbrl_tracking" for t in trials)
+                                     else "oracle MPC (true model)"), refs)]
             # the progress reward commands positive yaw: its runs are judged signed
             signed = str(trials[0]["reward"]).startswith("progress")
             out += [base | {"controller": name} | _flown(sel, t_full, signed)
