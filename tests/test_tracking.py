@@ -166,6 +166,29 @@ def test_a_learned_model_identifies_the_inertia(one_torch_thread):
     np.testing.assert_allclose(est, _true_ratio(robots), rtol=0.05)
 
 
+class _Stiff:
+    """Exact rigid-body response of one robot whose inertia is ``scale`` x nominal."""
+
+    n_robots = 1
+
+    def __init__(self, scale):
+        self.scale = np.asarray(scale, dtype=float)
+
+    def returns(self, states, actions, reward, index=None):
+        u = actions[:, :, 0].numpy()                                # (R, N, 4)
+        a, dt = PAPER.torque_arm_m, PAPER.control_dt_s
+        x = np.zeros(u.shape[:2] + (12,))
+        x[..., 9] = dt * a * (u @ SIGN_X) / (PAPER.inertia[0, 0] * self.scale[0])
+        x[..., 10] = dt * a * (u @ SIGN_Y) / (PAPER.inertia[1, 1] * self.scale[1])
+        return torch.as_tensor(reward(x, None))
+
+
+def test_an_implausible_ratio_falls_back_to_the_nominal_inertia(pattern):
+    pl = PatternTracking(_Stiff([1.3, 10.0]), pattern=pattern)
+    np.testing.assert_allclose(pl.identify_gains(), [[1.3, 1.0]], rtol=1e-9)
+    np.testing.assert_allclose(pl.identified_ratio, [[1.3, 10.0]], rtol=1e-9)
+
+
 @pytest.mark.parametrize("kw, match", [
     ({"authority": 0.0}, "authority must be in"),
     ({"authority": 1.5}, "authority must be in"),

@@ -16,8 +16,8 @@ so one control step (dt, zero-order hold) from rest changes them by dt tau / I. 
 one-step prediction from the level, resting state, for actions hover + the minimum-norm
 force change of torques tau_x (or tau_y) in {-t, -t/2, 0, t/2, t}, fitted by least squares,
 gives each robot's slope b_hat = dt / I_hat per axis and with it the gain ratio
-k = I_hat / I_nominal = b_nominal / b_hat (clipped to [0.5, 2]; a robot whose model shows no
-positive response flies with k = 1, with a warning). The robot's controller is then
+k = I_hat / I_nominal = b_nominal / b_hat (a robot axis whose model shows no positive
+response, or a ratio outside [0.5, 2], flies with k = 1). The robot's controller is then
 
     F(t) = F_pattern(t) + torque_to_forces((k_x - 1) tau_x,pat(t), (k_y - 1) tau_y,pat(t))
            + torque_to_forces(I_hat,x a_x, I_hat,y a_y)
@@ -51,8 +51,9 @@ from ionocraft.rewards import Reward
 log = logging.getLogger("ionocraft")
 
 RATIO_BOUNDS = (0.5, 2.0)
-"""Identified I_hat / I_nominal is clipped to these bounds (an untrained model can claim
-anything; the assembly variation is +-15 %); ``identified_ratio`` keeps the raw value."""
+"""An identified I_hat / I_nominal outside these bounds is not believed: that robot axis flies
+with the nominal inertia (a model trained on a few rows can claim anything; the assembly
+variation is +-15 %). ``identified_ratio`` keeps the raw value."""
 
 IDENTIFY_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Torque probes as fractions of the largest torque whose force change keeps every thruster
@@ -130,8 +131,8 @@ class PatternTracking:
         self.inertia_nominal = np.array([params.inertia[0, 0], params.inertia[1, 1]])
         self.gain_ratio: NDArray[np.float64] | None = None
         """(R, 2) I_hat / I_nominal for roll and pitch that the robots fly with (after the
-        first plan): identified, clipped to :data:`RATIO_BOUNDS`, 1 where the model showed
-        no positive response."""
+        first plan): identified, or 1 where the model showed no positive response or one
+        outside :data:`RATIO_BOUNDS`."""
         self.identified_ratio: NDArray[np.float64] | None = None
         """(R, 2) the raw identified ratio (NaN where the response was not positive)."""
         self._forces: NDArray[np.float64] | None = None
@@ -181,7 +182,14 @@ class PatternTracking:
             log.warning("tracking: the model predicts no positive roll/pitch response to "
                         "torque for robot(s) %s; they fly with the nominal inertia", bad)
         self.identified_ratio = np.where(ok, ratio, np.nan)
-        return np.clip(np.where(ok, ratio, 1.0), *RATIO_BOUNDS)
+        lo, hi = RATIO_BOUNDS
+        with np.errstate(invalid="ignore"):
+            wild = ok & ((ratio < lo) | (ratio > hi))
+        if wild.any():
+            log.info("tracking: identified inertia ratio outside %s for robot(s) %s; nominal "
+                     "inertia used there", RATIO_BOUNDS,
+                     sorted(set(np.nonzero(wild)[0].tolist())))
+        return np.where(ok & ~wild, ratio, 1.0)
 
     def _prepare(self) -> None:
         from ionocraft.control.yaw_limit import fly
