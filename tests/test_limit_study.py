@@ -199,3 +199,19 @@ def test_horizon_errors_of_a_run_match_a_direct_one_step_computation(tmp_path):
     assert ang["unit"] == "deg"
     assert ang["model"][0] == pytest.approx(math.degrees(math.sqrt(np.mean(sq))), rel=1e-5)
     assert all(v >= 0 for v in ang["persistence"]) and ang["persistence"][1] > 0
+
+
+def test_fraction_rows_put_an_mbrl_run_against_its_own_presets_limit():
+    """Trial records name their preset; records without one (older runs) are paper's."""
+    from ionocraft.report.yaw_limit_section import _controller_rows
+
+    def unit(**extra):
+        t = {"condition": "nominal", "seed": 0, "trial": 3, "reward": "progress@20",
+             "controller": "mbrl_tracking", "flight_time_s": 10.0, "psi_end_deg": 100.0,
+             "crashed": False, "max_abs_theta_deg": 19.0, "max_abs_phi_deg": 18.0, **extra}
+        return {"trials": [t], "references": []}
+
+    rows = _controller_rows({"mbrl/a/nominal/seed0": unit(preset="physical"),
+                             "mbrl/b/nominal/seed0": unit()})
+    assert [r["preset"] for r in rows] == ["physical", "paper"]
+    assert rows[0]["yaw_deg_s"] == 10.0 and rows[0]["window_deg"] == 19.0

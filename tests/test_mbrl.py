@@ -56,6 +56,7 @@ def test_run_is_deterministic_and_complete():
         np.testing.assert_array_equal(fa.states, fb.states)
     rec = {(r["trial"], r["robot"]): r for r in a.records}
     assert rec[(0, 0)]["controller"] == "random_actions"
+    assert {r["preset"] for r in a.records} == {cfg.preset}
     assert rec[(1, 0)]["controller"] == "mbrl_random"
     assert rec[(1, 0)]["model_data_s"] == pytest.approx(a.flights[0].steps[0] * 0.01)
     assert np.isfinite(rec[(2, 1)]["train_nll"]) and np.isfinite(rec[(2, 1)]["test_nll"])

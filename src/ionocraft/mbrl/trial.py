@@ -188,6 +188,7 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
         rec["train_s"] = train_s
         rec["inertia_xx_scale"] = float(batch.inertia[j, 0, 0] / params.inertia[0, 0])
         rec["inertia_yy_scale"] = float(batch.inertia[j, 1, 1] / params.inertia[1, 1])
+        rec["preset"] = config.preset
         records.append(rec)
     return TrialResult(trial, records, flights, dyn, train_s)
 

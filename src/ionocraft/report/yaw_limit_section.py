@@ -196,7 +196,9 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             t_full = max(float(t["flight_time_s"]) for t in trials + refs)
             last = max(int(t["trial"]) for t in trials)
             first = min(FROM_TRIAL, last)
-            base = {"preset": "paper", "condition": str(trials[0]["condition"]),
+            # records written before the preset was recorded are the paper preset's
+            base = {"preset": str(trials[0].get("preset", "paper")),
+                    "condition": str(trials[0]["condition"]),
                     "seed": int(trials[0]["seed"]), "noise": "preset's",
                     "reward_window_deg": reward_window_deg(trials[0]["reward"])}
             groups = [(f"{run}: learned, trials {first}-{last}",
