@@ -28,6 +28,16 @@ from ionocraft.control.stabilised import torque_to_forces
 from ionocraft.params import OMEGA_X, OMEGA_Y, PHI, THETA, IonocraftParams
 
 
+def attitude_pd(x: NDArray[np.float64], ref: NDArray[np.float64], wn: float,
+                zeta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The PD law above: commanded roll and pitch angular accelerations (rad/s^2), each (B,),
+    for states x (B, 12) around one reference state ref (12,)."""
+    alpha_x = -(wn * wn * (x[:, PHI] - ref[PHI]) + 2 * zeta * wn * (x[:, OMEGA_X] - ref[OMEGA_X]))
+    alpha_y = -(wn * wn * (x[:, THETA] - ref[THETA])
+                + 2 * zeta * wn * (x[:, OMEGA_Y] - ref[OMEGA_Y]))
+    return alpha_x, alpha_y
+
+
 @dataclass(frozen=True, eq=False)
 class PeriodicPattern:
     """Start-up forces (S, 4) then one period (P, 4) repeated; forces in N per thruster."""
@@ -114,10 +124,7 @@ class PeriodicPatternController:
         ref = np.zeros(12)
         if self.reference is not None:
             ref = self.reference[min(self.step_count, len(self.reference) - 1)]
-        wn, z = self.natural_frequency_rad_s, self.damping
-        alpha_x = -(wn * wn * (x[:, PHI] - ref[PHI]) + 2 * z * wn * (x[:, OMEGA_X] - ref[OMEGA_X]))
-        alpha_y = -(wn * wn * (x[:, THETA] - ref[THETA])
-                    + 2 * z * wn * (x[:, OMEGA_Y] - ref[OMEGA_Y]))
+        alpha_x, alpha_y = attitude_pd(x, ref, self.natural_frequency_rad_s, self.damping)
         d_f = torque_to_forces(self._ixx * alpha_x, self._iyy * alpha_y, self.params.torque_arm_m)
         self.step_count += 1
         return np.clip(self.forces[k][None] + d_f, self.low, self.high)

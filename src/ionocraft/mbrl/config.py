@@ -27,6 +27,9 @@ DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500
 """Candidates per iteration when a :class:`PlannerConfig` names none (CEM: 5 iterations x
 100, about random shooting's 500 per step; pattern: 0, its P phases x scales); Python, config
 files and the CLI all use these."""
+SAMPLE_FREE = {"pattern": "takes its candidates from its pattern's phases x scales",
+               "tracking": "samples nothing"}
+"""Planners that draw no candidates (n_candidates must be 0); they also take the preset."""
 
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
@@ -89,15 +92,12 @@ class PlannerConfig:
         check_fields(self, "planner")
         check_number("planner.horizon", self.horizon, 1, self.LIMITS["horizon"], integer=True)
         check_number("planner.n_candidates", self.n_candidates,
-                     0 if self.name in ("constrained", "pattern", "tracking") else 1,
+                     0 if self.name == "constrained" or self.name in SAMPLE_FREE else 1,
                      self.LIMITS["n_candidates"],
                      integer=True)
-        if self.name == "pattern" and self.n_candidates:
-            raise ConfigError("planner.n_candidates: the pattern planner's candidates are its "
-                              "pattern's phases x scales; leave n_candidates at 0")
-        if self.name == "tracking" and self.n_candidates:
-            raise ConfigError("planner.n_candidates: the tracking planner samples nothing; "
-                              "leave n_candidates at 0")
+        if self.name in SAMPLE_FREE and self.n_candidates:
+            raise ConfigError(f"planner.n_candidates: the {self.name} planner "
+                              f"{SAMPLE_FREE[self.name]}; leave n_candidates at 0")
         allowed = self.option_defaults(self.name)
         unknown = sorted(set(self.options) - set(allowed))
         if unknown:
@@ -279,9 +279,10 @@ class MBRLConfig:
 
         lo, hi = self.force_range_N
         # the pattern planner is checked on a stand-in pattern (its own takes an optimisation)
-        size = ({"pattern": np.full((2, 4), lo), "preset": self.preset} if pc.name == "pattern"
-                else {"preset": self.preset} if pc.name == "tracking"
-                else {"n_candidates": pc.n_candidates})
+        size: dict[str, Any] = ({"preset": self.preset} if pc.name in SAMPLE_FREE
+                                else {"n_candidates": pc.n_candidates})
+        if pc.name == "pattern":
+            size["pattern"] = np.full((2, 4), lo)
         try:
             pc.planner_class(pc.name)(_StandIn(), self.reward, horizon=pc.horizon, low=lo,
                                       high=hi, rng=0, device="cpu", **size, **pc.options)

@@ -10,16 +10,9 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from ionocraft.mbrl.config import MBRLConfig
+from ionocraft.mbrl.config import SAMPLE_FREE, MBRLConfig
 from ionocraft.params import N_ACTIONS, N_STATES
-from ionocraft.planners import (
-    CEM,
-    MPPI,
-    ConstrainedShooting,
-    PatternShooting,
-    PatternTracking,
-    RandomShooting,
-)
+from ionocraft.planners import CEM, MPPI, ConstrainedShooting, RandomShooting
 
 
 class Controller:
@@ -151,12 +144,9 @@ def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Gene
     if pc.name == "constrained":
         return ConstrainedShooting(model, config.reward, primitives=primitive_set(pc.primitives),
                                    n_candidates=pc.n_candidates or None, **common, **opts)
-    if pc.name == "tracking":
-        return PatternTracking(model, config.reward, preset=config.preset, low=lo, high=hi,
-                               **common, **opts)
-    if pc.name == "pattern":
-        return PatternShooting(model, config.reward, preset=config.preset, low=lo, high=hi,
-                               **common, **opts)
+    if pc.name in SAMPLE_FREE:  # pattern, tracking
+        return pc.planner_class(pc.name)(model, config.reward, preset=config.preset, low=lo,
+                                         high=hi, **common, **opts)
     cls = CEM if pc.name == "cem" else MPPI
     return cls(model, config.reward, n_candidates=pc.n_candidates, low=lo, high=hi, **common,
                **opts)

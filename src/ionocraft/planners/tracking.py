@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
+from ionocraft.control.periodic import attitude_pd
 from ionocraft.control.stabilised import SIGN_X, SIGN_Y, torque_to_forces
 from ionocraft.params import N_ACTIONS, N_STATES, OMEGA_X, OMEGA_Y, PHI, THETA, get_preset
 from ionocraft.rewards import Reward
@@ -58,6 +59,11 @@ variation is +-15 %). ``identified_ratio`` keeps the raw value."""
 IDENTIFY_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Torque probes as fractions of the largest torque whose force change keeps every thruster
 within (lo, hi) around hover."""
+
+
+def _robots(mask: NDArray[np.bool_]) -> list[int]:
+    """The robots (rows) of an (R, 2) mask with any axis set."""
+    return np.nonzero(mask.any(axis=1))[0].tolist()
 
 
 @lru_cache(maxsize=16)
@@ -178,17 +184,16 @@ class PatternTracking:
             ratio = (dt / self.inertia_nominal)[None] / slopes
         ok = np.isfinite(ratio) & (ratio > 0)
         if not ok.all():
-            bad = sorted(set(np.nonzero(~ok)[0].tolist()))
             log.warning("tracking: the model predicts no positive roll/pitch response to "
-                        "torque for robot(s) %s; they fly with the nominal inertia", bad)
+                        "torque for robot(s) %s; they fly with the nominal inertia",
+                        _robots(~ok))
         self.identified_ratio = np.where(ok, ratio, np.nan)
         lo, hi = RATIO_BOUNDS
         with np.errstate(invalid="ignore"):
             wild = ok & ((ratio < lo) | (ratio > hi))
         if wild.any():
             log.info("tracking: identified inertia ratio outside %s for robot(s) %s; nominal "
-                     "inertia used there", RATIO_BOUNDS,
-                     sorted(set(np.nonzero(wild)[0].tolist())))
+                     "inertia used there", RATIO_BOUNDS, _robots(wild))
         return np.where(ok & ~wild, ratio, 1.0)
 
     def _prepare(self) -> None:
@@ -236,10 +241,7 @@ class PatternTracking:
         self.step_count += 1
         ref, ratio = self._ref[k], self.gain_ratio[idx]
         inertia = ratio * self.inertia_nominal[None]
-        wn, z = self.wn, self.zeta
-        acc_x = -(wn * wn * (x[:, PHI] - ref[PHI]) + 2 * z * wn * (x[:, OMEGA_X] - ref[OMEGA_X]))
-        acc_y = -(wn * wn * (x[:, THETA] - ref[THETA])
-                  + 2 * z * wn * (x[:, OMEGA_Y] - ref[OMEGA_Y]))
+        acc_x, acc_y = attitude_pd(x, ref, self.wn, self.zeta)
         tau = (ratio - 1.0) * self._torques[k][None] + inertia * np.stack([acc_x, acc_y], -1)
         out = self._forces[k][None] + torque_to_forces(tau[:, 0], tau[:, 1],
                                                        self.params.torque_arm_m)
