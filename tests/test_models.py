@@ -158,22 +158,31 @@ def test_planning_path_equals_normalised_forward(rng):
     torch.testing.assert_close(fast, ref, rtol=0, atol=2e-5)
 
 
-def test_member_loop_planning_equals_the_batched_gemm(rng):
-    """The CPU planning path's one-GEMM-per-member loop predicts bit for bit what one batched
-    baddbmm does (so the speed-up changes no plan)."""
+@pytest.mark.parametrize("activation", ["relu", "swish", "tanh", "flipped_swish"])
+@pytest.mark.parametrize("robots", [1, 3])
+@pytest.mark.parametrize("candidates", [64, 63])
+def test_member_loop_planning_equals_the_batched_gemm(rng, activation, robots, candidates):
+    """The CPU planning path, one member at a time through the whole network, predicts what
+    one batched baddbmm per layer does: bit for bit where every member's activation block is
+    a whole number of SIMD vectors (64 x 32), else to the rounding of the elementwise
+    kernels' scalar tail (63 x 32), as a different thread count gives too."""
     data = [Transitions(x, rng.uniform(0, 7.5e-4, size=(120, 4)), x + 0.01)
-            for x in (rng.normal(size=(120, 12)) for _ in range(3))]
-    dyn, _ = train_dynamics(data, ModelConfig(hidden=32, layers=3, ensemble=2),
-                            TrainConfig(epochs=1), [0, 1, 2])
-    x = torch.as_tensor(rng.normal(size=(3, 12)))
-    a = torch.as_tensor(rng.uniform(0, 7.5e-4, size=(3, 64, 4, 4)))
+            for x in (rng.normal(size=(120, 12)) for _ in range(robots))]
+    dyn, _ = train_dynamics(data, ModelConfig(hidden=32, layers=3, ensemble=2,
+                                              activation=activation),
+                            TrainConfig(epochs=1), list(range(robots)))
+    x = torch.as_tensor(rng.normal(size=(robots, 12)))
+    a = torch.as_tensor(rng.uniform(0, 7.5e-4, size=(robots, candidates, 4, 4)))
     from ionocraft.rewards import get_reward
 
     assert dyn.member_loop
     loop = dyn.returns(x, a, get_reward("sliding"))
     dyn.member_loop = False
     batched = dyn.returns(x, a, get_reward("sliding"))
-    assert torch.equal(loop, batched)
+    if candidates == 64:
+        assert torch.equal(loop, batched)
+    torch.testing.assert_close(loop, batched, rtol=1e-6, atol=0)
+    assert loop.abs().min() > 0
 
 
 @pytest.mark.parametrize("propagation", ["mean", "random", "fixed"])

@@ -43,7 +43,7 @@ from typing import Any
 
 import torch
 
-from ionocraft.models.mlp import EnsembleMLP
+from ionocraft.models.mlp import EnsembleMLP, _act_forward
 from ionocraft.models.normalize import Normalizer
 from ionocraft.params import N_STATES
 
@@ -130,11 +130,11 @@ class LearnedDynamics:
         self.control_dt_s = float(control_dt_s)
         self._rhs: Any = None
         self.member_loop = True
-        """Planning on the CPU: each member's layer as its own ``addmm`` instead of one
-        batched ``baddbmm`` -- bit-identical, and faster: one member's weights (250 x 250)
-        and activations (N x 250) stay in cache through its GEMM, where the batched call
-        streams all members' (measured, 25 robots, N = 500, H = 5, 1 thread: 543 vs
-        675-703 ms per planning step)."""
+        """Planning on the CPU: one member at a time through the whole network
+        (:meth:`_delta_by_member`) instead of one batched ``baddbmm`` per layer for all
+        members: the same predictions to the last bit or two (see there), and faster, as
+        its weights and activations stay in cache (measured, 25 robots, N = 500, H = 5,
+        published profile, 1 thread: 1.24x)."""
 
     # ------------------------------------------------------------------ helpers
     def members(self, index: torch.Tensor) -> torch.Tensor:
@@ -170,36 +170,56 @@ class LearnedDynamics:
 
     def _delta(self, inp: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
         """Predicted mean state change for raw inputs (M', K, D) (planning weights, in-place
-        activations, reused output buffers)."""
+        activations, reused buffers)."""
         params = self._member_params(index)
-        n_layers = len(params) // 2
         h = inp.to(self.dtype)
+        if self.member_loop and h.device.type == "cpu":
+            return self._delta_by_member(h, params).to(self.state_dtype)
+        n_layers = len(params) // 2
         act = self.net.spec.activation
         for k in range(n_layers):
             w, b = params[2 * k], params[2 * k + 1]
-            shape = (h.shape[0], h.shape[1], w.shape[2])
-            buf = self._buffers.get((k, shape))
-            if buf is None:
-                if len(self._buffers) > 32:
-                    self._buffers.clear()
-                buf = torch.empty(shape, device=self.device, dtype=self.dtype)
-                self._buffers[(k, shape)] = buf
-            if self.member_loop and h.shape[0] > 1 and h.device.type == "cpu":
-                for i in range(h.shape[0]):  # one member's GEMM at a time, in cache
-                    torch.addmm(b[i], h[i], w[i], out=buf[i])
-            else:
-                torch.baddbmm(b, h, w, out=buf)
+            buf = self._buffer(("layer", k), (h.shape[0], h.shape[1], w.shape[2]))
+            torch.baddbmm(b, h, w, out=buf)
             if k < n_layers - 1:
-                if act == "relu":
-                    buf.relu_()
-                elif act == "tanh":
-                    buf.tanh_()
-                elif act == "flipped_swish":
-                    buf.mul_(torch.sigmoid(buf.neg()))
-                else:
-                    torch.nn.functional.silu(buf, inplace=True)
+                _act_forward(act, buf, buf, self._buffer(("aux",), buf.shape))
             h = buf
         return h.to(self.state_dtype)
+
+    def _delta_by_member(self, h: torch.Tensor, params: list[torch.Tensor]) -> torch.Tensor:
+        """:meth:`_delta` on the CPU, one member at a time through the whole network: its
+        weights (250 x 250) and activations (K x 250) stay in cache from one layer's GEMM
+        through its activation into the next layer, where the batched path streams all
+        members' activations through memory between ops. The same kernels on the same
+        values: bit-identical to the batched path except where a member's activation block
+        (K x width) is not a whole number of SIMD vectors, whose last elements take the
+        elementwise kernel's scalar path (a difference in the last bit, as between thread
+        counts)."""
+        n_layers = len(params) // 2
+        act = self.net.spec.activation
+        m, k = h.shape[0], h.shape[1]
+        out = self._buffer(("out",), (m, k, params[-1].shape[-1]))
+        hidden = [self._buffer(("hidden", j), (k, params[2 * j].shape[2]))
+                  for j in range(n_layers - 1)]
+        aux = [self._buffer(("aux", j), t.shape) for j, t in enumerate(hidden)]
+        for i in range(m):
+            x = h[i]
+            for j in range(n_layers - 1):
+                torch.addmm(params[2 * j + 1][i], x, params[2 * j][i], out=hidden[j])
+                _act_forward(act, hidden[j], hidden[j], aux[j])
+                x = hidden[j]
+            torch.addmm(params[-1][i], x, params[-2][i], out=out[i])
+        return out
+
+    def _buffer(self, name: tuple[Any, ...], shape: tuple[int, ...]) -> torch.Tensor:
+        """A reused planning buffer (device, planning dtype) by name and shape."""
+        key = (*name, tuple(shape))
+        buf = self._buffers.get(key)
+        if buf is None:
+            if len(self._buffers) > 32:
+                self._buffers.clear()
+            buf = self._buffers[key] = torch.empty(shape, device=self.device, dtype=self.dtype)
+        return buf
 
     def _rand(self, index: torch.Tensor, shape: tuple[int, ...], normal: bool = False) -> (
         torch.Tensor
