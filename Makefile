@@ -6,6 +6,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+BENCH_STAMP := $(VENV)/.bench-stamp
 OUT ?= results
 
 .PHONY: run quick demo test test-slow bench lint clean
@@ -36,7 +37,12 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow
 
-bench: $(STAMP)
+# the bench extra (pytorch_mppi), so the comparison against it is never skipped
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench]"
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	$(BIN)/ionocraft bench
 
 lint: $(STAMP)

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-TARGETS = {"quick_s": 180.0, "full_s": 45 * 60.0, "peak_memory_gib": 4.0}
+TARGETS = {"quick_s": 60.0, "full_s": 30 * 60.0, "peak_memory_gib": 4.0}
 
 
 def bench_e2e(out: str | Path | None = None) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """Planning and training throughput, beside same-process references.
 
-* one MPC step with the paper's settings (random shooting, N = 500, H = 5, 3 x 250 model) for
-  1 and 25 robots: ms per step, achieved GFLOP/s (the model's matrix multiplies, counted as
+* one MPC step with the paper's settings (random shooting, N = 500, H = 5, the ``published``
+  3 x 250 model, :data:`PLANNING_PROFILE`) for 1 and 25 robots: ms per step, achieved GFLOP/s (the model's matrix multiplies, counted as
   2 m k n each), and the ratio to this machine's float32 GEMM peak
   (:func:`ionocraft.bench.gemm.gemm_peak`, same threads);
 * the same work through ``pytorch_mppi`` (optional ``bench`` extra): their time over ours for
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ionocraft.models import ModelConfig, TrainConfig, Transitions, get_profile, train_dynamics
+from ionocraft.models import Transitions, get_profile, train_dynamics
 from ionocraft.params import PAPER
 
 TARGETS = {"gemm_fraction": 0.7, "one_robot_ms": 2.5, "vs_pytorch_mppi": 1.5}
@@ -40,8 +40,15 @@ def _data(n_robots: int, n: int = 256, seed: int = 0) -> list[Transitions]:
     return out
 
 
-def _model(n_robots: int, dtype: torch.dtype = torch.float32, device: str = "cpu") -> Any:
-    dyn, _ = train_dynamics(_data(n_robots), ModelConfig(), TrainConfig(epochs=1),
+PLANNING_PROFILE = "published"
+"""The model profile the planning benchmarks use: the ``paper`` preset's default (six
+attitude states and four actions in, six changes out, 3 x 250 flipped swish)."""
+
+
+def _model(n_robots: int, dtype: torch.dtype = torch.float32, device: str = "cpu",
+           profile: str = PLANNING_PROFILE) -> Any:
+    model, train = get_profile(profile)
+    dyn, _ = train_dynamics(_data(n_robots), model, replace(train, epochs=1),
                             list(range(n_robots)), device=device)
     dyn.dtype = dtype
     return dyn
@@ -87,7 +94,8 @@ def bench_planning(repeat: int = 20, robots: tuple[int, ...] = (1, 25),
         rows.append({"robots": r, "ms_per_step": ms, "ms_per_robot": ms / r,
                      "gflops": gflops, "fraction_of_gemm_peak": gflops / peak_gflops})
     return {"dtype": dtype, "device": device, "threads": torch.get_num_threads(),
-            "gemm_peak_gflops": peak_gflops, "random_shooting": rows}
+            "profile": PLANNING_PROFILE, "gemm_peak_gflops": peak_gflops,
+            "random_shooting": rows}
 
 
 def bench_vs_pytorch_mppi(repeat: int = 20) -> dict[str, Any]:

@@ -36,7 +36,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def collect(args: argparse.Namespace) -> dict[str, Any]:
-    res: dict[str, Any] = {}
+    from ionocraft.bench.timing import cpu_model
+    from ionocraft.runtime.threads import available_cpus
+
+    res: dict[str, Any] = {"machine": {"cpu": cpu_model(), "usable_cpus": available_cpus()}}
     w = args.what
     if w in ("all", "sim"):
         from ionocraft.bench.sim import bench_sim
@@ -79,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title="ionocraft benchmarks")
+    m = res["machine"]
+    t = Table(title=f"ionocraft benchmarks: {m['cpu']}, {m['usable_cpus']} usable CPU(s)")
     for col in ("what", "ours", "reference", "ratio / fraction", "target"):
         t.add_column(col, justify="right")
     if "sim" in res:
@@ -102,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
                   f"{res['gemm']['threads']} threads", "", "")
     if "planning" in res:
         for row in res["planning"]["random_shooting"]:
-            t.add_row(f"MPC step N=500 H=5, {row['robots']} robot(s)",
+            t.add_row(f"MPC step N=500 H=5, {row['robots']} robot(s), "
+                      f"{res['planning']['profile']}",
                       f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s)", "GEMM peak",
                       f"{row['fraction_of_gemm_peak']:.2f}",
                       ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
@@ -113,14 +118,20 @@ def run(args: argparse.Namespace) -> int:
                   ">= 1.5x")
     if "train" in res:
         for row in res["train"]["rows"]:
-            t.add_row(f"training, {row['models']} model(s)",
-                      f"{row['samples_per_s']:,.0f} samples/s", "", "", "")
+            ref = ("", "")
+            if "ratio" in row:
+                same = "bit-identical" if row["bit_identical"] else "NOT bit-identical"
+                ref = (f"{row['reference_samples_per_s']:,.0f} (autograd loop)",
+                       f"{row['ratio']:.2f}x, {same}")
+            t.add_row(f"training, {row['profile']}, {row['models']} model(s)",
+                      f"{row['samples_per_s']:,.0f} samples/s", *ref,
+                      ">= 3x" if row["models"] > 1 else "")
     if "e2e" in res:
         e = res["e2e"]
         t.add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
-                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "", "<= 180 s, <= 4 GiB")
+                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "", "<= 60 s, <= 4 GiB")
         t.add_row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
-                  "all flights full length", "", "<= 45 min")
+                  "all flights full length", "", "<= 30 min")
     if "contention" in res:
         c = res["contention"]
         for row in c["rows"]:

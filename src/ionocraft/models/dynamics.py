@@ -126,6 +126,7 @@ class LearnedDynamics:
         self.state_dtype = torch.float32
         self._params: dict[tuple[int, ...], list[torch.Tensor]] = {}
         self._buffers: dict[tuple[Any, ...], torch.Tensor] = {}
+        self._transposed: dict[int, tuple[list[torch.Tensor], torch.Tensor]] = {}
         self.angles = angles
         self.control_dt_s = float(control_dt_s)
         self._rhs: Any = None
@@ -193,12 +194,20 @@ class LearnedDynamics:
         members' activations through memory between ops. The same kernels on the same
         values: bit-identical to the batched path except where a member's activation block
         (K x width) is not a whole number of SIMD vectors, whose last elements take the
-        elementwise kernel's scalar path (a difference in the last bit, as between thread
-        counts)."""
+        elementwise kernel's scalar path, and in the output layer, multiplied by its
+        transposed weights (a faster kernel with another summation order): differences in
+        the last bit or two (relative 1e-6), as between thread counts."""
         n_layers = len(params) // 2
         act = self.net.spec.activation
         m, k = h.shape[0], h.shape[1]
         out = self._buffer(("out",), (m, k, params[-1].shape[-1]))
+        last_t = self._transposed.get(id(params))
+        if last_t is None or last_t[0] is not params:
+            # the output layer (width x a few targets) as (targets, width) rows: MKL's
+            # kernel for a thin right-hand side is ~2.4x faster transposed (N = 6: 80 vs 190 us)
+            self._transposed = {id(params): (params, params[-2].transpose(1, 2).contiguous())}
+            last_t = self._transposed[id(params)]
+        wl = last_t[1]
         hidden = [self._buffer(("hidden", j), (k, params[2 * j].shape[2]))
                   for j in range(n_layers - 1)]
         aux = [self._buffer(("aux", j), t.shape) for j, t in enumerate(hidden)]
@@ -208,7 +217,7 @@ class LearnedDynamics:
                 torch.addmm(params[2 * j + 1][i], x, params[2 * j][i], out=hidden[j])
                 _act_forward(act, hidden[j], hidden[j], aux[j])
                 x = hidden[j]
-            torch.addmm(params[-1][i], x, params[-2][i], out=out[i])
+            torch.addmm(params[-1][i], x, wl[i].t(), out=out[i])
         return out
 
     def _buffer(self, name: tuple[Any, ...], shape: tuple[int, ...]) -> torch.Tensor:
