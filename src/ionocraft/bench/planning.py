@@ -1,9 +1,9 @@
 """Planning and training throughput, beside same-process references.
 
 * one MPC step with the paper's settings (random shooting, N = 500, H = 5, the ``published``
-  3 x 250 model, :data:`PLANNING_PROFILE`) for 1 and 25 robots: ms per step, achieved GFLOP/s (the model's matrix multiplies, counted as
-  2 m k n each), and the ratio to this machine's float32 GEMM peak
-  (:func:`ionocraft.bench.gemm.gemm_peak`, same threads);
+  3 x 250 model, :data:`PLANNING_PROFILE`) for 1 and 25 robots: ms per step, achieved
+  GFLOP/s (the model's matrix multiplies, counted as 2 m k n each), and the ratio to this
+  machine's float32 GEMM peak (:func:`ionocraft.bench.gemm.gemm_peak`, same threads);
 * the same work through ``pytorch_mppi`` (optional ``bench`` extra): their time over ours for
   one MPPI step (N = 500, H = 5, the same model, one robot), ours being
   :class:`ionocraft.planners.MPPI` with one iteration;
