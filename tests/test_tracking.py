@@ -249,3 +249,63 @@ def test_tracking_in_the_mbrl_loop_is_deterministic(monkeypatch, pattern, one_to
     ya = [r["psi_end_deg"] for r in a.records]
     assert ya == [r["psi_end_deg"] for r in b.records]
     assert {r["controller"] for r in a.records} == {"random_actions", "mbrl_tracking"}
+
+
+@pytest.fixture(scope="module")
+def physical_loop():
+    """A closed limit pattern of the physical preset (12 deg window, period 8 steps)."""
+    from ionocraft.control.yaw_limit import yaw_limit
+
+    return yaw_limit("physical", 12.0, "free", periods=[8], starts=1, maxiter=10,
+                     horizon_s=1.0, force_range=(0.0, 0.3e-3), authority=0.8).pattern
+
+
+def _fly_asymmetric(pattern, **options):
+    import dataclasses
+
+    from ionocraft.params import get_preset
+
+    phys = get_preset("physical")
+    robot = RobotBatch.nominal(phys, 1)
+    inertia = robot.inertia.copy()
+    inertia[0, 0, 0] *= 0.87
+    inertia[0, 1, 1] *= 1.03
+    robot = dataclasses.replace(robot, inertia=inertia)
+    pl = PatternTracking(TrueDynamics(phys, robot), pattern=pattern, preset="physical",
+                         high=0.3e-3, natural_frequency_rad_s=60.0, identify=False, **options)
+    sim = BatchSimulator(phys, robot, noise_std=0.0)
+    sim.reset(np.zeros((1, 12)))
+    states = np.array([sim.step(pl.plan(sim.state))[0].copy() for _ in range(300)])
+    kappa = (inertia[0, 0, 0] - inertia[0, 1, 1]) / inertia[0, 2, 2]
+    return pl, states, kappa
+
+
+def test_the_spin_trim_holds_the_gyroscopic_yaw_of_an_asymmetric_robot(physical_loop):
+    """I_zz omega_z' = (I_xx - I_yy) omega_x omega_y: flown with nominal gains, a robot with
+    I_xx 0.87 and I_yy 1.03 of nominal spins omega_z up; the trim measures that coupling
+    and shears the loop until omega_z stays near zero, inside the pattern's window."""
+    _, free, _ = _fly_asymmetric(physical_loop)
+    assert abs(free[-1, 11]) > 5.0                       # rad/s, and still growing
+    pl, trimmed, kappa = _fly_asymmetric(physical_loop, spin_feedback_per_s=10.0)
+    assert np.abs(trimmed[-100:, 11]).max() < 1.0
+    assert np.degrees(np.abs(trimmed[:, 4:6]).max()) < 13.0
+    # the step-mean of omega_x omega_y from two samples is coarse on an 8-step loop: the
+    # estimate has the right sign and size (it only sets the trim's loop gain)
+    assert 0.5 < pl.kappa_hat[0] / kappa < 2.0
+    assert 0.0 < abs(pl.shear[0]) <= pl.max_shear
+    assert np.sign(trimmed[-1, 3]) == np.sign(free[-1, 3]) and abs(trimmed[-1, 3]) > 1.0
+
+
+def test_the_spin_trim_is_off_on_a_symmetric_robot(closed):
+    """A nominal robot shows no gyroscopic yaw (kappa_hat ~ 0 < KAPPA_MIN): no shear, the
+    same flight as without the trim."""
+    robot = RobotBatch.nominal(PAPER, 1)
+    flights = []
+    for gain in (0.0, 10.0):
+        pl = PatternTracking(TrueDynamics(PAPER, robot), pattern=closed,
+                             spin_feedback_per_s=gain)
+        sim = BatchSimulator(PAPER, robot, noise_std=0.0)
+        sim.reset(np.zeros((1, 12)))
+        flights.append([sim.step(pl.plan(sim.state))[0].copy() for _ in range(60)])
+    np.testing.assert_array_equal(flights[0], flights[1])
+    assert pl.shear[0] == 0.0

@@ -31,10 +31,11 @@ from ionocraft.params import OMEGA_X, OMEGA_Y, PHI, THETA, IonocraftParams
 def attitude_pd(x: NDArray[np.float64], ref: NDArray[np.float64], wn: float,
                 zeta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The PD law above: commanded roll and pitch angular accelerations (rad/s^2), each (B,),
-    for states x (B, 12) around one reference state ref (12,)."""
-    alpha_x = -(wn * wn * (x[:, PHI] - ref[PHI]) + 2 * zeta * wn * (x[:, OMEGA_X] - ref[OMEGA_X]))
-    alpha_y = -(wn * wn * (x[:, THETA] - ref[THETA])
-                + 2 * zeta * wn * (x[:, OMEGA_Y] - ref[OMEGA_Y]))
+    for states x (B, 12) around one reference state ref (12,) or one per state (B, 12)."""
+    alpha_x = -(wn * wn * (x[:, PHI] - ref[..., PHI])
+                + 2 * zeta * wn * (x[:, OMEGA_X] - ref[..., OMEGA_X]))
+    alpha_y = -(wn * wn * (x[:, THETA] - ref[..., THETA])
+                + 2 * zeta * wn * (x[:, OMEGA_Y] - ref[..., OMEGA_Y]))
     return alpha_x, alpha_y
 
 

@@ -31,6 +31,33 @@ shows up as loop amplitude (a too-large loop leaves the window). Any rollout mod
 learned models, or :class:`~ionocraft.planners.oracle.TrueDynamics` (the oracle: exact
 inertia). The reward and the horizon are not used (the pattern is the objective's optimum
 already; the identification looks one step ahead).
+
+Spin trim (``spin_feedback_per_s`` g > 0; off by default). The robot has no yaw torque, so
+Euler's equation for yaw is
+
+    I_zz omega_z' = (I_xx - I_yy) omega_x omega_y                              (N m)
+
+and on an asymmetric robot any mean of omega_x omega_y over the loop (a loop flown with
+gains a few per cent off makes one) spins omega_z up without bound. The trim shears each
+robot's reference loop in the (theta, phi) plane,
+
+    phi_ref + lambda (theta_ref - mean theta_ref),   omega_x,ref + lambda omega_y,ref,
+    tau_x + lambda I_hat,x tau_y,pat / I_yy,nominal (its feedforward),
+
+which keeps the loop's area, so its yaw per period, and adds lambda <omega_y,ref^2> to
+<omega_x omega_y>. Per robot, from its measured states:
+
+    kappa_hat = least squares of (omega_z(t+1) - omega_z(t)) / dt on the step's mean
+                omega_x omega_y and a constant, over the flight so far       (1)
+    omega_z_bar = mean measured omega_z over the last period                 (rad/s)
+    lambda = clip(-g omega_z_bar / (kappa_hat <omega_y,ref^2>) - <omega_x omega_y>_ref
+                  / <omega_y,ref^2>, +-max_shear)
+
+(lambda = 0 while |kappa_hat| < :data:`KAPPA_MIN`: a robot that shows no gyroscopic yaw
+needs no trim), so that the loop's mean yaw acceleration is -g omega_z_bar. The step mean of
+omega_x omega_y in (1) is the mean of its two ends, coarse on the physical preset's 8-step
+loop (kappa_hat 1.2-1.7x the true (I_xx - I_yy) / I_zz, right in sign): it only sets the
+trim's loop gain.
 """
 
 from __future__ import annotations
@@ -46,7 +73,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ionocraft.control.periodic import attitude_pd
 from ionocraft.control.stabilised import SIGN_X, SIGN_Y, torque_to_forces
-from ionocraft.params import N_ACTIONS, N_STATES, OMEGA_X, OMEGA_Y, PHI, THETA, get_preset
+from ionocraft.params import N_ACTIONS, N_STATES, OMEGA_X, OMEGA_Y, OMEGA_Z, PHI, THETA, get_preset
 from ionocraft.rewards import Reward
 
 log = logging.getLogger("ionocraft")
@@ -55,6 +82,10 @@ RATIO_BOUNDS = (0.5, 2.0)
 """An identified I_hat / I_nominal outside these bounds is not believed: that robot axis flies
 with the nominal inertia (a model trained on a few rows can claim anything; the assembly
 variation is +-15 %). ``identified_ratio`` keeps the raw value."""
+
+KAPPA_MIN = 0.01
+"""Below this |kappa_hat| = |I_xx - I_yy| / I_zz (the robot's measured gyroscopic yaw
+coupling) the spin trim stays off for that robot."""
 
 IDENTIFY_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Torque probes as fractions of the largest torque whose force change keeps every thruster
@@ -92,6 +123,9 @@ class PatternTracking:
         natural_frequency_rad_s, damping: the PD loop (w_n, zeta).
         identify: ``False`` uses the nominal inertia for every robot (k = 1), the baseline
             the identification is measured against.
+        spin_feedback_per_s: g of the spin trim (1/s; 0: off; see the module docstring).
+        max_shear: the trim's largest |lambda| (the loop's phi grows by up to lambda times
+            its theta amplitude, so this costs window).
         pattern: a :class:`~ionocraft.control.periodic.PeriodicPattern` to fly instead of
             the limit pattern of ``window_deg`` and ``authority`` (which takes an
             optimisation of about a minute, cached per process).
@@ -103,7 +137,8 @@ class PatternTracking:
     def __init__(self, model: Any, reward: str | Reward = "progress@20", *,
                  window_deg: float = 16.0, authority: float = 0.8,
                  natural_frequency_rad_s: float = 20.0, damping: float = 0.7,
-                 identify: bool = True, pattern: Any = None, collective: str = "free",
+                 identify: bool = True, spin_feedback_per_s: float = 0.0,
+                 max_shear: float = 0.3, pattern: Any = None, collective: str = "free",
                  preset: str = "paper",
                  horizon: int = 1, low: ArrayLike = 0.0, high: ArrayLike = 0.75e-3,
                  rng: int | Sequence[torch.Generator] = 0,
@@ -117,6 +152,8 @@ class PatternTracking:
             raise ValueError(f"authority must be in (0, 1], got {authority}")
         if not (float(natural_frequency_rad_s) >= 0.0 and float(damping) >= 0.0):
             raise ValueError("natural_frequency_rad_s and damping must be >= 0")
+        if not (float(spin_feedback_per_s) >= 0.0 and float(max_shear) >= 0.0):
+            raise ValueError("spin_feedback_per_s and max_shear must be >= 0")
         from ionocraft.control.yaw_limit import COLLECTIVES
 
         if collective not in COLLECTIVES:
@@ -130,6 +167,11 @@ class PatternTracking:
         self.window_deg, self.authority = float(window_deg), float(authority)
         self.wn, self.zeta = float(natural_frequency_rad_s), float(damping)
         self.identify, self.collective = bool(identify), collective
+        self.spin_gain, self.max_shear = float(spin_feedback_per_s), float(max_shear)
+        self.shear: NDArray[np.float64] = np.zeros(int(model.n_robots))
+        """(R,) the spin trim's lambda at each robot's last step."""
+        self.kappa_hat: NDArray[np.float64] = np.zeros(int(model.n_robots))
+        """(R,) each robot's measured gyroscopic yaw coupling, eq. (1) (1/1)."""
         self.pattern = pattern
         self.low, self.high = lo, hi
         self.horizon = int(horizon)
@@ -218,10 +260,54 @@ class PatternTracking:
         a = self.params.torque_arm_m
         self._torques = np.stack([forces @ SIGN_X * a, forces @ SIGN_Y * a], -1)  # (n, 2)
         self.gain_ratio = self.identify_gains()
+        loop = ref[s:s + p]
+        self._wy2 = float(np.mean(loop[:, OMEGA_Y] ** 2))
+        self._c0 = float(np.mean(loop[:, OMEGA_X] * loop[:, OMEGA_Y])) / max(self._wy2, 1e-300)
+        self._theta_mean = float(np.mean(loop[:, THETA]))
+        self._reset_spin()
+
+    def _reset_spin(self) -> None:
+        r = self.n_robots
+        p = self.pattern.period_steps if self.pattern is not None else 1
+        self._wz = np.zeros((r, p))              # measured omega_z over the last period
+        self._sums = np.zeros((r, 5))            # eq. (1): n, sum p, sum p^2, sum d, sum p d
+        self._prev: NDArray[np.float64] = np.full((r, 3), np.nan)  # last omega_x, _y, _z
+        self.shear = np.zeros(r)
+        self.kappa_hat = np.zeros(r)
+
+    def _spin_trim(self, x: NDArray[np.float64], idx: NDArray[np.int64], k: int) -> (
+        NDArray[np.float64]
+    ):
+        """Update eq. (1) and the period's mean omega_z with states x of robots idx; the
+        trim's lambda (len(idx),)."""
+        dt = self.params.control_dt_s
+        w = x[:, [OMEGA_X, OMEGA_Y, OMEGA_Z]]
+        prev = self._prev[idx]
+        have = np.isfinite(prev[:, 0])
+        prod = 0.5 * (prev[:, 0] * prev[:, 1] + w[:, 0] * w[:, 1])
+        d = (w[:, 2] - prev[:, 2]) / dt
+        new = np.stack([np.ones_like(d), prod, prod * prod, d, prod * d], -1)
+        self._sums[idx[have]] += new[have]
+        self._prev[idx] = w
+        self._wz[idx, self.step_count % self._wz.shape[1]] = w[:, 2]
+        n, sp, spp, sd, spd = self._sums[idx].T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = (n * spd - sp * sd) / (n * spp - sp * sp)
+        kappa = np.where(np.isfinite(kappa) & (n >= 3), kappa, 0.0)
+        self.kappa_hat[idx] = kappa
+        wz_bar = self._wz[idx].mean(axis=1)
+        on = np.abs(kappa) >= KAPPA_MIN
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.where(on, -self.spin_gain * wz_bar / (kappa * self._wy2) - self._c0, 0.0)
+        lam = np.clip(lam, -self.max_shear, self.max_shear)
+        self.shear[idx] = lam
+        return lam
 
     # ------------------------------------------------------------------ planner API
     def reset(self) -> None:
         self.step_count = 0
+        if self._forces is not None:
+            self._reset_spin()
 
     def plan(self, states: ArrayLike, index: ArrayLike | None = None) -> NDArray[np.float64]:
         """Forces (k, 4) in N for states (k, 12) of robots ``index``; one control step."""
@@ -238,11 +324,21 @@ class PatternTracking:
         k, s, p = self.step_count, self.pattern.startup_steps, self.pattern.period_steps
         if k >= s + p:
             k = s + (k - s) % p
-        self.step_count += 1
         ref, ratio = self._ref[k], self.gain_ratio[idx]
         inertia = ratio * self.inertia_nominal[None]
+        tau_pat = self._torques[k][None]
+        if self.spin_gain > 0.0:
+            lam = self._spin_trim(x, idx, k)
+            ref = np.repeat(ref[None], len(idx), axis=0)
+            ref[:, PHI] += lam * (ref[:, THETA] - self._theta_mean)
+            ref[:, OMEGA_X] += lam * ref[:, OMEGA_Y]
+            extra = np.zeros((len(idx), 2))
+            extra[:, 0] = lam * inertia[:, 0] * tau_pat[0, 1] / self.inertia_nominal[1]
+        else:
+            extra = 0.0
+        self.step_count += 1
         acc_x, acc_y = attitude_pd(x, ref, self.wn, self.zeta)
-        tau = (ratio - 1.0) * self._torques[k][None] + inertia * np.stack([acc_x, acc_y], -1)
+        tau = ((ratio - 1.0) * tau_pat + inertia * np.stack([acc_x, acc_y], -1) + extra)
         out = self._forces[k][None] + torque_to_forces(tau[:, 0], tau[:, 1],
                                                        self.params.torque_arm_m)
         return np.clip(out, self.low, self.high)
