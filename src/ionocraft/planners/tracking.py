@@ -275,9 +275,7 @@ class PatternTracking:
         self.shear = np.zeros(r)
         self.kappa_hat = np.zeros(r)
 
-    def _spin_trim(self, x: NDArray[np.float64], idx: NDArray[np.int64], k: int) -> (
-        NDArray[np.float64]
-    ):
+    def _spin_trim(self, x: NDArray[np.float64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
         """Update eq. (1) and the period's mean omega_z with states x of robots idx; the
         trim's lambda (len(idx),)."""
         dt = self.params.control_dt_s
@@ -327,15 +325,13 @@ class PatternTracking:
         ref, ratio = self._ref[k], self.gain_ratio[idx]
         inertia = ratio * self.inertia_nominal[None]
         tau_pat = self._torques[k][None]
+        extra = np.zeros((len(idx), 2))
         if self.spin_gain > 0.0:
-            lam = self._spin_trim(x, idx, k)
+            lam = self._spin_trim(x, idx)
             ref = np.repeat(ref[None], len(idx), axis=0)
             ref[:, PHI] += lam * (ref[:, THETA] - self._theta_mean)
             ref[:, OMEGA_X] += lam * ref[:, OMEGA_Y]
-            extra = np.zeros((len(idx), 2))
             extra[:, 0] = lam * inertia[:, 0] * tau_pat[0, 1] / self.inertia_nominal[1]
-        else:
-            extra = 0.0
         self.step_count += 1
         acc_x, acc_y = attitude_pd(x, ref, self.wn, self.zeta)
         tau = ((ratio - 1.0) * tau_pat + inertia * np.stack([acc_x, acc_y], -1) + extra)
