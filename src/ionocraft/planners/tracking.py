@@ -56,7 +56,7 @@ which keeps the loop's area, so its yaw per period, and adds lambda <omega_y,ref
 (lambda = 0 while |kappa_hat| < :data:`KAPPA_MIN`: a robot that shows no gyroscopic yaw
 needs no trim), so that the loop's mean yaw acceleration is -g omega_z_bar. The step mean of
 omega_x omega_y in (1) is the mean of its two ends, coarse on the physical preset's 8-step
-loop (kappa_hat 1.2-1.7x the true (I_xx - I_yy) / I_zz, right in sign): it only sets the
+loop (kappa_hat 1.1-1.7x the true (I_xx - I_yy) / I_zz, right in sign): it only sets the
 trim's loop gain.
 """
 
