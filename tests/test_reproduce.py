@@ -75,7 +75,9 @@ def test_packaged_config_and_quick_profile():
                    for c in ("nominal", "variation") for s in range(3)}
     assert extra == {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
-                     "mbrl/grey_box_ensemble/nominal/seed0"} | three_seeds
+                     "mbrl/grey_box_ensemble/nominal/seed0",
+                     "mbrl/long_learning_curve/nominal/seed0",
+                     "mbrl/long_learning_curve/variation/seed0"} | three_seeds
     quick_keys = [u.key for u in build_units(load_config(quick=True))]
     assert {k for k in quick_keys if k.startswith("mbrl/learning_curve/")} == {
         "mbrl/learning_curve/nominal/seed0", "mbrl/learning_curve/variation/seed0"}
