@@ -38,9 +38,11 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow
 
 # the bench extra (pytorch_mppi), so the comparison against it is never skipped
+# (without a package registry the benchmarks still run, and say the comparison was skipped)
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench]"
-	touch $(BENCH_STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench]" \
+		&& touch $(BENCH_STAMP) \
+		|| echo "note: the bench extra (pytorch_mppi) did not install; its comparison is skipped"
 
 bench: $(BENCH_STAMP)
 	$(BIN)/ionocraft bench

@@ -260,7 +260,7 @@ def physical_loop():
                      horizon_s=1.0, force_range=(0.0, 0.3e-3), authority=0.8).pattern
 
 
-def _fly_asymmetric(pattern, **options):
+def _fly_physical(pattern, scale=(0.87, 1.03), **options):
     import dataclasses
 
     from ionocraft.params import get_preset
@@ -268,8 +268,8 @@ def _fly_asymmetric(pattern, **options):
     phys = get_preset("physical")
     robot = RobotBatch.nominal(phys, 1)
     inertia = robot.inertia.copy()
-    inertia[0, 0, 0] *= 0.87
-    inertia[0, 1, 1] *= 1.03
+    inertia[0, 0, 0] *= scale[0]
+    inertia[0, 1, 1] *= scale[1]
     robot = dataclasses.replace(robot, inertia=inertia)
     pl = PatternTracking(TrueDynamics(phys, robot), pattern=pattern, preset="physical",
                          high=0.3e-3, natural_frequency_rad_s=60.0, identify=False, **options)
@@ -282,30 +282,72 @@ def _fly_asymmetric(pattern, **options):
 
 def test_the_spin_trim_holds_the_gyroscopic_yaw_of_an_asymmetric_robot(physical_loop):
     """I_zz omega_z' = (I_xx - I_yy) omega_x omega_y: flown with nominal gains, a robot with
-    I_xx 0.87 and I_yy 1.03 of nominal spins omega_z up; the trim measures that coupling
-    and shears the loop until omega_z stays near zero, inside the pattern's window."""
-    _, free, _ = _fly_asymmetric(physical_loop)
+    I_xx 0.87 and I_yy 1.03 of nominal spins omega_z up; the trim measures that coupling and
+    shears the loop until omega_z holds at zero mean, so the robot yaws as a symmetric robot
+    flying the same loop does (the shear keeps the loop's area), inside its window."""
+    _, free, _ = _fly_physical(physical_loop)
     assert abs(free[-1, 11]) > 5.0                       # rad/s, and still growing
-    pl, trimmed, kappa = _fly_asymmetric(physical_loop, spin_feedback_per_s=10.0)
+    _, symmetric, _ = _fly_physical(physical_loop, scale=(1.0, 1.0))
+    pl, trimmed, kappa = _fly_physical(physical_loop, spin_feedback_per_s=10.0)
+    assert abs(trimmed[-100:, 11].mean()) < 0.02         # rad/s: no spin left
     assert np.abs(trimmed[-100:, 11]).max() < 1.0
     assert np.degrees(np.abs(trimmed[:, 4:6]).max()) < 13.0
+    assert trimmed[-1, 3] == pytest.approx(symmetric[-1, 3], rel=0.1)
     # the step-mean of omega_x omega_y from two samples is coarse on an 8-step loop: the
     # estimate has the right sign and size (it only sets the trim's loop gain)
     assert 0.5 < pl.kappa_hat[0] / kappa < 2.0
-    assert 0.0 < abs(pl.shear[0]) <= pl.max_shear
-    assert np.sign(trimmed[-1, 3]) == np.sign(free[-1, 3]) and abs(trimmed[-1, 3]) > 1.0
+    assert 0.0 < abs(pl.shear[0]) < pl.max_shear
 
 
-def test_the_spin_trim_is_off_on_a_symmetric_robot(closed):
-    """A nominal robot shows no gyroscopic yaw (kappa_hat ~ 0 < KAPPA_MIN): no shear, the
-    same flight as without the trim."""
+def test_the_spin_trim_shears_the_reference_and_its_feed_forward(physical_loop):
+    """With a given lambda the roll reference is phi_ref + lambda (theta_ref - mean theta),
+    omega_x,ref + lambda omega_y,ref, and the roll torque gains lambda I_x tau_y,pat / I_yy."""
+    from ionocraft.params import get_preset
+
+    phys = get_preset("physical")
+    robot = RobotBatch.nominal(phys, 2)
+    # a wide force range, so that no force is clipped and the torques show exactly
+    pls = [PatternTracking(TrueDynamics(phys, robot), pattern=physical_loop, preset="physical",
+                           low=-1e-3, high=1e-3, natural_frequency_rad_s=60.0, identify=False,
+                           spin_feedback_per_s=gain) for gain in (0.0, 10.0)]
+    for pl in pls:
+        pl.plan(np.zeros((2, 12)))
+        pl.reset()
+    lam = np.array([0.05, -0.05])
+    pls[1]._spin_trim = lambda x, idx: lam
+    k = physical_loop.startup_steps + 3
+    for pl in pls:
+        pl.step_count = k
+    ref = pls[0]._ref[k]
+    x = np.repeat(ref[None], 2, axis=0)
+    sheared = x.copy()
+    sheared[:, 5] = ref[5] + lam * (ref[4] - pls[1]._theta_mean)   # phi
+    sheared[:, 9] = ref[9] + lam * ref[10]                          # omega_x
+    # at the sheared reference the PD term vanishes: only the feed-forward torques remain
+    f = pls[1].plan(sheared)
+    a = phys.torque_arm_m
+    tau_y_pat = pls[0]._forces[k] @ SIGN_Y * a
+    np.testing.assert_allclose(f @ SIGN_X * a, pls[0]._forces[k] @ SIGN_X * a
+                               + lam * phys.inertia[0, 0] * tau_y_pat / phys.inertia[1, 1],
+                               rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(f @ SIGN_Y * a, np.full(2, tau_y_pat), rtol=1e-9, atol=1e-15)
+    assert not np.allclose(pls[0].plan(x), pls[1].plan(x))    # lambda = 0 is another plan
+
+
+def test_the_spin_trim_stays_off_on_a_symmetric_robot_under_noise(closed):
+    """A nominal robot shows no gyroscopic yaw: under the preset's state noise kappa_hat stays
+    within noise of zero, the trim never shears, and the flight is the untrimmed one."""
     robot = RobotBatch.nominal(PAPER, 1)
-    flights = []
+    flights, shears = [], []
     for gain in (0.0, 10.0):
         pl = PatternTracking(TrueDynamics(PAPER, robot), pattern=closed,
                              spin_feedback_per_s=gain)
-        sim = BatchSimulator(PAPER, robot, noise_std=0.0)
+        sim = BatchSimulator(PAPER, robot, rng=np.random.default_rng(5))
         sim.reset(np.zeros((1, 12)))
-        flights.append([sim.step(pl.plan(sim.state))[0].copy() for _ in range(60)])
+        run = []
+        for _ in range(300):
+            run.append(sim.step(pl.plan(sim.state))[0].copy())
+            shears.append(pl.shear[0])
+        flights.append(run)
     np.testing.assert_array_equal(flights[0], flights[1])
-    assert pl.shear[0] == 0.0
+    assert not np.any(shears)

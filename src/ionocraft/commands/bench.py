@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
                        f"{row['ratio']:.2f}x, {same}")
             t.add_row(f"training, {row['profile']}, {row['models']} model(s)",
                       f"{row['samples_per_s']:,.0f} samples/s", *ref,
-                      ">= 3x" if row["models"] > 1 else "")
+                      ">= 3x" if row["models"] > 1 and "ratio" in row else "")
     if "e2e" in res:
         e = res["e2e"]
         t.add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",

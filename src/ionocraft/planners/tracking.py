@@ -50,11 +50,15 @@ which keeps the loop's area, so its yaw per period, and adds lambda <omega_y,ref
     kappa_hat = least squares of (omega_z(t+1) - omega_z(t)) / dt on the step's mean
                 omega_x omega_y and a constant, over the flight so far       (1)
     omega_z_bar = mean measured omega_z over the last period                 (rad/s)
-    lambda = clip(-g omega_z_bar / (kappa_hat <omega_y,ref^2>) - <omega_x omega_y>_ref
-                  / <omega_y,ref^2>, +-max_shear)
+    lambda = clip(-(g omega_z_bar + g^2/4 int omega_z_bar dt) / (kappa_hat <omega_y,ref^2>)
+                  - <omega_x omega_y>_ref / <omega_y,ref^2>, +-max_shear)
 
-(lambda = 0 while |kappa_hat| < :data:`KAPPA_MIN`: a robot that shows no gyroscopic yaw
-needs no trim), so that the loop's mean yaw acceleration is -g omega_z_bar. The step mean of
+(the integral only while lambda is inside its clip; lambda = 0 until two periods of samples
+and while |kappa_hat| < :data:`KAPPA_MIN` or within :data:`KAPPA_T` standard errors of zero:
+a robot that shows no gyroscopic yaw needs no trim). The plant being mean omega_z' = kappa
+(e + lambda <omega_y^2>), e the loop's unknown <omega_x omega_y> error, this is PI control,
+critically damped (a double pole at -g/2), so omega_z_bar settles at zero (proportional action alone
+would leave kappa e / g of spin, yaw that the loop did not make). The step mean of
 omega_x omega_y in (1) is the mean of its two ends, coarse on the physical preset's 8-step
 loop (kappa_hat 1.1-1.7x the true (I_xx - I_yy) / I_zz, right in sign): it only sets the
 trim's loop gain.
@@ -86,6 +90,9 @@ variation is +-15 %). ``identified_ratio`` keeps the raw value."""
 KAPPA_MIN = 0.01
 """Below this |kappa_hat| = |I_xx - I_yy| / I_zz (the robot's measured gyroscopic yaw
 coupling) the spin trim stays off for that robot."""
+
+KAPPA_T = 3.0
+"""... and while |kappa_hat| is within this many standard errors of zero (noise)."""
 
 IDENTIFY_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Torque probes as fractions of the largest torque whose force change keeps every thruster
@@ -152,8 +159,8 @@ class PatternTracking:
             raise ValueError(f"authority must be in (0, 1], got {authority}")
         if not (float(natural_frequency_rad_s) >= 0.0 and float(damping) >= 0.0):
             raise ValueError("natural_frequency_rad_s and damping must be >= 0")
-        if not (float(spin_feedback_per_s) >= 0.0 and float(max_shear) >= 0.0):
-            raise ValueError("spin_feedback_per_s and max_shear must be >= 0")
+        if not (0.0 <= float(spin_feedback_per_s) < np.inf and 0.0 <= float(max_shear) < np.inf):
+            raise ValueError("spin_feedback_per_s and max_shear must be finite and >= 0")
         from ionocraft.control.yaw_limit import COLLECTIVES
 
         if collective not in COLLECTIVES:
@@ -270,34 +277,46 @@ class PatternTracking:
         r = self.n_robots
         p = self.pattern.period_steps if self.pattern is not None else 1
         self._wz = np.zeros((r, p))              # measured omega_z over the last period
-        self._sums = np.zeros((r, 5))            # eq. (1): n, sum p, sum p^2, sum d, sum p d
+        self._sums = np.zeros((r, 6))            # eq. (1): n, sums of p, p^2, d, p d, d^2
+        self._wz_integral = np.zeros(r)          # integral of omega_z_bar dt (rad)
         self._prev: NDArray[np.float64] = np.full((r, 3), np.nan)  # last omega_x, _y, _z
         self.shear = np.zeros(r)
         self.kappa_hat = np.zeros(r)
 
     def _spin_trim(self, x: NDArray[np.float64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
-        """Update eq. (1) and the period's mean omega_z with states x of robots idx; the
-        trim's lambda (len(idx),)."""
+        """Update eq. (1), the period's mean omega_z and its integral with states x of robots
+        idx; the trim's lambda (len(idx),)."""
         dt = self.params.control_dt_s
+        period = self._wz.shape[1]
         w = x[:, [OMEGA_X, OMEGA_Y, OMEGA_Z]]
         prev = self._prev[idx]
-        have = np.isfinite(prev[:, 0])
+        have = np.isfinite(prev).all(axis=1) & np.isfinite(w).all(axis=1)
         prod = 0.5 * (prev[:, 0] * prev[:, 1] + w[:, 0] * w[:, 1])
         d = (w[:, 2] - prev[:, 2]) / dt
-        new = np.stack([np.ones_like(d), prod, prod * prod, d, prod * d], -1)
+        new = np.stack([np.ones_like(d), prod, prod * prod, d, prod * d, d * d], -1)
         self._sums[idx[have]] += new[have]
         self._prev[idx] = w
-        self._wz[idx, self.step_count % self._wz.shape[1]] = w[:, 2]
-        n, sp, spp, sd, spd = self._sums[idx].T
+        self._wz[idx, self.step_count % period] = w[:, 2]
+        n, sp, spp, sd, spd, sdd = self._sums[idx].T
         with np.errstate(divide="ignore", invalid="ignore"):
-            kappa = (n * spd - sp * sd) / (n * spp - sp * sp)
-        kappa = np.where(np.isfinite(kappa) & (n >= 3), kappa, 0.0)
-        self.kappa_hat[idx] = kappa
+            sxx, sxy, syy = spp - sp * sp / n, spd - sp * sd / n, sdd - sd * sd / n
+            kappa = sxy / sxx
+            se = np.sqrt(np.maximum(syy - kappa * sxy, 0.0) / (n - 2) / sxx)
+        fit = np.isfinite(kappa) & np.isfinite(se) & (n >= 3)
+        self.kappa_hat[idx] = np.where(fit, kappa, 0.0)
+        on = (fit & (n >= 2 * period) & (np.abs(kappa) >= KAPPA_MIN)
+              & (np.abs(kappa) > KAPPA_T * se) & (self._wy2 > 0.0))
         wz_bar = self._wz[idx].mean(axis=1)
-        on = np.abs(kappa) >= KAPPA_MIN
+        integral = self._wz_integral[idx]
+        g = self.spin_gain
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = np.where(on, -self.spin_gain * wz_bar / (kappa * self._wy2) - self._c0, 0.0)
-        lam = np.clip(lam, -self.max_shear, self.max_shear)
+            raw = (-(g * wz_bar + 0.25 * g * g * (integral + wz_bar * dt)) / (kappa * self._wy2)
+                   - self._c0)
+        raw = np.where(on, raw, 0.0)
+        lam = np.clip(raw, -self.max_shear, self.max_shear)
+        # integrate only while the shear is inside its clip (no wind-up)
+        self._wz_integral[idx] = np.where(on & (np.abs(raw) < self.max_shear),
+                                          integral + wz_bar * dt, integral)
         self.shear[idx] = lam
         return lam
 
