@@ -87,7 +87,7 @@ RATIO_BOUNDS = (0.5, 2.0)
 with the nominal inertia (a model trained on a few rows can claim anything; the assembly
 variation is +-15 %). ``identified_ratio`` keeps the raw value."""
 
-KAPPA_MIN = 0.01
+KAPPA_MIN = 0.002
 """Below this |kappa_hat| = |I_xx - I_yy| / I_zz (the robot's measured gyroscopic yaw
 coupling) the spin trim stays off for that robot."""
 
@@ -131,8 +131,8 @@ class PatternTracking:
         identify: ``False`` uses the nominal inertia for every robot (k = 1), the baseline
             the identification is measured against.
         spin_feedback_per_s: g of the spin trim (1/s; 0: off; see the module docstring).
-        max_shear: the trim's largest |lambda| (the loop's phi grows by up to lambda times
-            its theta amplitude, so this costs window).
+        max_shear: the trim's largest |lambda| (a round loop's largest |phi| grows by a
+            factor up to sqrt(1 + lambda^2): 1.12 at 0.5, so this costs window).
         pattern: a :class:`~ionocraft.control.periodic.PeriodicPattern` to fly instead of
             the limit pattern of ``window_deg`` and ``authority`` (which takes an
             optimisation of about a minute, cached per process).
@@ -145,7 +145,7 @@ class PatternTracking:
                  window_deg: float = 16.0, authority: float = 0.8,
                  natural_frequency_rad_s: float = 20.0, damping: float = 0.7,
                  identify: bool = True, spin_feedback_per_s: float = 0.0,
-                 max_shear: float = 0.3, pattern: Any = None, collective: str = "free",
+                 max_shear: float = 0.5, pattern: Any = None, collective: str = "free",
                  preset: str = "paper",
                  horizon: int = 1, low: ArrayLike = 0.0, high: ArrayLike = 0.75e-3,
                  rng: int | Sequence[torch.Generator] = 0,
