@@ -128,10 +128,12 @@ def run(args: argparse.Namespace) -> int:
                       ">= 3x" if row["models"] > 1 and "ratio" in row else "")
     if "e2e" in res:
         e = res["e2e"]
+        goal = e["targets"]
         t.add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
-                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "", "<= 60 s, <= 4 GiB")
+                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "",
+                  f"<= {goal['quick_s']:.0f} s, <= {goal['peak_memory_gib']:g} GiB")
         t.add_row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
-                  "all flights full length", "", "<= 30 min")
+                  "all flights full length", "", f"<= {goal['full_s'] / 60:.0f} min")
     if "contention" in res:
         c = res["contention"]
         for row in c["rows"]:

@@ -126,7 +126,7 @@ class LearnedDynamics:
         self.state_dtype = torch.float32
         self._params: dict[tuple[int, ...], list[torch.Tensor]] = {}
         self._buffers: dict[tuple[Any, ...], torch.Tensor] = {}
-        self._transposed: dict[int, tuple[list[torch.Tensor], torch.Tensor]] = {}
+        self._last_t: tuple[list[torch.Tensor], torch.Tensor] | None = None
         self.angles = angles
         self.control_dt_s = float(control_dt_s)
         self._rhs: Any = None
@@ -201,13 +201,11 @@ class LearnedDynamics:
         act = self.net.spec.activation
         m, k = h.shape[0], h.shape[1]
         out = self._buffer(("out",), (m, k, params[-1].shape[-1]))
-        last_t = self._transposed.get(id(params))
-        if last_t is None or last_t[0] is not params:
+        if self._last_t is None or self._last_t[0] is not params:
             # the output layer (width x a few targets) as (targets, width) rows: MKL's
             # kernel for a thin right-hand side is ~2.4x faster transposed (N = 6: 80 vs 190 us)
-            self._transposed = {id(params): (params, params[-2].transpose(1, 2).contiguous())}
-            last_t = self._transposed[id(params)]
-        wl = last_t[1]
+            self._last_t = (params, params[-2].transpose(1, 2).contiguous())
+        wl = self._last_t[1]
         hidden = [self._buffer(("hidden", j), (k, params[2 * j].shape[2]))
                   for j in range(n_layers - 1)]
         aux = [self._buffer(("aux", j), t.shape) for j, t in enumerate(hidden)]

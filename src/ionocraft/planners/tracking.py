@@ -175,14 +175,11 @@ class PatternTracking:
         self.wn, self.zeta = float(natural_frequency_rad_s), float(damping)
         self.identify, self.collective = bool(identify), collective
         self.spin_gain, self.max_shear = float(spin_feedback_per_s), float(max_shear)
-        self.shear: NDArray[np.float64] = np.zeros(int(model.n_robots))
-        """(R,) the spin trim's lambda at each robot's last step."""
-        self.kappa_hat: NDArray[np.float64] = np.zeros(int(model.n_robots))
-        """(R,) each robot's measured gyroscopic yaw coupling, eq. (1) (1/1)."""
         self.pattern = pattern
         self.low, self.high = lo, hi
         self.horizon = int(horizon)
         self.n_robots = int(model.n_robots)
+        self._reset_spin()
         self.inertia_nominal = np.array([params.inertia[0, 0], params.inertia[1, 1]])
         self.gain_ratio: NDArray[np.float64] | None = None
         """(R, 2) I_hat / I_nominal for roll and pitch that the robots fly with (after the
@@ -280,8 +277,10 @@ class PatternTracking:
         self._sums = np.zeros((r, 6))            # eq. (1): n, sums of p, p^2, d, p d, d^2
         self._wz_integral = np.zeros(r)          # integral of omega_z_bar dt (rad)
         self._prev: NDArray[np.float64] = np.full((r, 3), np.nan)  # last omega_x, _y, _z
-        self.shear = np.zeros(r)
-        self.kappa_hat = np.zeros(r)
+        self.shear: NDArray[np.float64] = np.zeros(r)
+        """(R,) the spin trim's lambda at each robot's last step."""
+        self.kappa_hat: NDArray[np.float64] = np.zeros(r)
+        """(R,) each robot's measured gyroscopic yaw coupling, eq. (1) (1/1)."""
 
     def _spin_trim(self, x: NDArray[np.float64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
         """Update eq. (1), the period's mean omega_z and its integral with states x of robots
