@@ -138,15 +138,20 @@ def test_batched_adam_equals_torch_adam():
         torch.testing.assert_close(ours.detach()[m], refs[m].detach())
 
 
-def test_planning_path_equals_normalised_forward(rng):
-    """The folded float32 planning weights predict what normalise -> net -> denormalise does."""
+@pytest.mark.parametrize("activation", ["relu", "flipped_swish"])
+@pytest.mark.parametrize("member_loop", [True, False])
+def test_planning_path_equals_normalised_forward(rng, activation, member_loop):
+    """The folded float32 planning weights (for the flipped swish also sign-folded, so that
+    its activation is silu) predict what normalise -> net -> denormalise does in float64."""
     data = []
     for _ in range(2):
         x = rng.normal(size=(200, 12)) * np.r_[1, 1, 50, 1, .1, .1, 3, 3, 30, 1, 1, 1]
         u = rng.uniform(0, 7.5e-4, size=(200, 4))
         data.append(Transitions(x, u, x + 0.01 * rng.normal(size=x.shape)))
-    dyn, _ = train_dynamics(data, ModelConfig(hidden=16, layers=2, ensemble=2),
+    dyn, _ = train_dynamics(data, ModelConfig(hidden=16, layers=2, ensemble=2,
+                                              activation=activation),
                             TrainConfig(epochs=1), [1, 2])
+    dyn.member_loop = member_loop
     x = torch.as_tensor(np.stack([d.states[:6] for d in data]))
     u = torch.as_tensor(np.stack([d.actions[:6] for d in data]))
     fast = dyn.predict(x, u).double()

@@ -51,6 +51,34 @@ PROPAGATIONS = ("mean", "random", "fixed")
 ANGLE_MODES = ("learned", "kinematic")
 
 
+def _fold_signs(params: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Planning weights [W_0, b_0, ..., W_L, b_L] of a flipped-swish network, signs folded so
+    that every hidden activation is ``silu`` of the layer's output, in place.
+
+    The flipped swish is h(z) = z sigmoid(-z) = -silu(-z). Storing a_j = -h_j = silu(-z_j)
+    instead of h_j, the layers compute -z_j directly:
+    -z_0 = (-W_0) x + (-b_0); -z_j = W_j a_{j-1} + (-b_j) for hidden j >= 1; and the output
+    W_L h + b_L = (-W_L) a + b_L. Negation is exact, and ``silu`` (y / (1 + e^-y)) evaluates
+    the same function as the sigmoid-then-multiply of :func:`~ionocraft.models.mlp._act_forward`
+    in one pass instead of three, with rounding differences in the last bit."""
+    n = len(params) // 2
+    out = []
+    for k in range(n):
+        w, b = params[2 * k], params[2 * k + 1]
+        out += [-w if k in (0, n - 1) else w, b if k == n - 1 else -b]
+    return out
+
+
+def _plan_act(name: str, z: torch.Tensor, aux: torch.Tensor) -> None:
+    """A hidden activation in place for planning: ``silu`` for the flipped swish (its weights
+    sign-folded, :func:`_fold_signs`), else :func:`~ionocraft.models.mlp._act_forward`."""
+    if name == "flipped_swish":
+        torch.ops.aten.silu_(z)
+    else:
+        _act_forward(name, z, z, aux)
+
+
+
 class LearnedDynamics:
     """Predictor and candidate evaluator for R robots (see module docstring).
 
@@ -147,7 +175,8 @@ class LearnedDynamics:
         """Planning weights of the robots in ``index``: the input normaliser folded into the
         first layer and the target de-normaliser into the mean half of the last layer, so a
         forward pass maps raw [x, u] straight to the predicted state change (float64 fold,
-        then cast to the planning dtype)."""
+        then cast to the planning dtype). For the flipped swish the signs are folded too
+        (:func:`_fold_signs`), so that its activation is one in-place ``silu``."""
         key = tuple(index.tolist())
         if key not in self._params:
             if len(self._params) > 8:
@@ -165,6 +194,8 @@ class LearnedDynamics:
                 wl = ps[-2][..., :out] * sd_out[:, None, :]
                 bl = ps[-1][..., :out] * sd_out[:, None, :] + mu_out[:, None, :]
                 folded = [w0, b0, *ps[2:-2], wl, bl]  # >= 1 hidden layer, so >= 2 layers
+                if self.net.spec.activation == "flipped_swish":
+                    folded = _fold_signs(folded)
                 self._params[key] = [p.to(self.device, self.dtype).contiguous()
                                      for p in folded]
         return self._params[key]
@@ -183,7 +214,7 @@ class LearnedDynamics:
             buf = self._buffer(("layer", k), (h.shape[0], h.shape[1], w.shape[2]))
             torch.baddbmm(b, h, w, out=buf)
             if k < n_layers - 1:
-                _act_forward(act, buf, buf, self._buffer(("aux",), buf.shape))
+                _plan_act(act, buf, self._buffer(("aux",), buf.shape))
             h = buf
         return h.to(self.state_dtype)
 
@@ -213,7 +244,7 @@ class LearnedDynamics:
             x = h[i]
             for j in range(n_layers - 1):
                 torch.addmm(params[2 * j + 1][i], x, params[2 * j][i], out=hidden[j])
-                _act_forward(act, hidden[j], hidden[j], aux[j])
+                _plan_act(act, hidden[j], aux[j])
                 x = hidden[j]
             torch.addmm(params[-1][i], x, wl[i].t(), out=out[i])
         return out
