@@ -351,3 +351,46 @@ def test_the_spin_trim_stays_off_on_a_symmetric_robot_under_noise(closed):
         flights.append(run)
     np.testing.assert_array_equal(flights[0], flights[1])
     assert not np.any(shears)
+
+
+def test_online_gains_measure_the_inertia_a_wrong_model_misses(physical_loop):
+    """I_a omega_a' = tau_a: a robot whose model names its inertia 15 % low on roll and 35 %
+    high on pitch (what trained models did on the physical preset) flies a loop whose
+    <omega_x omega_y> error the spin trim's clip cannot cancel, and spins; measuring the
+    inertia in flight (least squares of the rate change on the applied torque) finds it to a
+    per cent under the preset's noise, and the robot holds its yaw rate at zero mean."""
+    import dataclasses
+
+    from ionocraft.params import get_preset
+
+    phys = get_preset("physical")
+    scale = np.array([0.877, 1.076])
+    robot = RobotBatch.nominal(phys, 2)
+    inertia = robot.inertia.copy()
+    inertia[:, 0, 0] *= scale[0]
+    inertia[:, 1, 1] *= scale[1]
+    robot = dataclasses.replace(robot, inertia=inertia)
+
+    def fly(online):
+        pl = PatternTracking(TrueDynamics(phys, robot), pattern=physical_loop,
+                             preset="physical", high=0.3e-3, natural_frequency_rad_s=60.0,
+                             spin_feedback_per_s=10.0, online_gains=online)
+        pl.plan(np.zeros((2, 12)))
+        pl._model_ratio = np.repeat((scale * [0.845, 1.347])[None], 2, axis=0)  # wrong
+        pl.reset()
+        sim = BatchSimulator(phys, robot, noise_std=phys.noise_std,
+                             rng=[np.random.default_rng(i) for i in range(2)])
+        sim.reset(np.zeros((2, 12)))
+        states = np.array([sim.step(pl.plan(sim.state)).copy() for _ in range(300)])
+        return pl, states
+
+    _, wrong = fly(False)
+    assert np.abs(wrong[-1, :, 11]).min() > 5.0                 # rad/s: spinning up
+    pl, online = fly(True)
+    np.testing.assert_allclose(pl.online_ratio, np.repeat(scale[None], 2, axis=0), rtol=0.01)
+    np.testing.assert_array_equal(pl.gain_ratio, pl.online_ratio)
+    assert np.abs(online[-100:, :, 11].mean(axis=0)).max() < 0.1   # rad/s: no spin
+    assert np.degrees(np.abs(online[:, :, 4:6]).max()) < 16.0
+    pl.reset()                                  # a new flight starts from the model's gains
+    np.testing.assert_array_equal(pl.gain_ratio, pl._model_ratio)
+    assert np.isnan(pl.online_ratio).all()

@@ -62,6 +62,21 @@ would leave kappa e / g of spin, yaw that the loop did not make). The step mean 
 omega_x omega_y in (1) is the mean of its two ends, coarse on the physical preset's 8-step
 loop (kappa_hat 1.1-1.7x the true (I_xx - I_yy) / I_zz, right in sign): it only sets the
 trim's loop gain.
+
+Online gains (``online_gains``; off by default). The model's one-step response can name a
+robot's inertia tens of per cent wrong (on the ``physical`` preset, where its attitude
+dynamics are fast, trained models put some robots' I_yy 30-45 % high), and a loop flown
+with wrong gains has an <omega_x omega_y> error larger than the spin trim's clip can cancel.
+With the option on, each robot's roll and pitch inertia are also measured in flight from its
+own states and the torques actually applied (the forces after clipping):
+
+    1 / I_hat_a = least squares slope of (omega_a(t+1) - omega_a(t)) / dt on tau_a(t)
+                  (with a constant), a in {x, y}, over the flight so far    (1 / kg m^2)  (2)
+
+and once a slope has :data:`ONLINE_MIN_PERIODS` periods of samples and is
+:data:`ONLINE_T` standard errors above zero, and its ratio to the nominal inertia lies in
+:data:`RATIO_BOUNDS`, the robot flies with it in place of the model's (which it flies with
+until then, and again after a reset).
 """
 
 from __future__ import annotations
@@ -93,6 +108,13 @@ coupling) the spin trim stays off for that robot."""
 
 KAPPA_T = 3.0
 """... and while |kappa_hat| is within this many standard errors of zero (noise)."""
+
+ONLINE_MIN_PERIODS = 2
+"""Periods of samples (at least 20 steps) before an online inertia estimate, eq. (2), is
+used."""
+
+ONLINE_T = 20.0
+"""... and its slope must be this many standard errors above zero (about 5 % relative)."""
 
 IDENTIFY_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Torque probes as fractions of the largest torque whose force change keeps every thruster
@@ -131,6 +153,8 @@ class PatternTracking:
         identify: ``False`` uses the nominal inertia for every robot (k = 1), the baseline
             the identification is measured against.
         spin_feedback_per_s: g of the spin trim (1/s; 0: off; see the module docstring).
+        online_gains: also measure each robot's roll and pitch inertia in flight, eq. (2) of
+            the module docstring, and fly with it once it is reliable.
         max_shear: the trim's largest |lambda| (a round loop's largest |phi| grows by a
             factor up to sqrt(1 + lambda^2): 1.12 at 0.5, so this costs window).
         pattern: a :class:`~ionocraft.control.periodic.PeriodicPattern` to fly instead of
@@ -145,7 +169,8 @@ class PatternTracking:
                  window_deg: float = 16.0, authority: float = 0.8,
                  natural_frequency_rad_s: float = 20.0, damping: float = 0.7,
                  identify: bool = True, spin_feedback_per_s: float = 0.0,
-                 max_shear: float = 0.5, pattern: Any = None, collective: str = "free",
+                 max_shear: float = 0.5, online_gains: bool = False, pattern: Any = None,
+                 collective: str = "free",
                  preset: str = "paper",
                  horizon: int = 1, low: ArrayLike = 0.0, high: ArrayLike = 0.75e-3,
                  rng: int | Sequence[torch.Generator] = 0,
@@ -175,11 +200,13 @@ class PatternTracking:
         self.wn, self.zeta = float(natural_frequency_rad_s), float(damping)
         self.identify, self.collective = bool(identify), collective
         self.spin_gain, self.max_shear = float(spin_feedback_per_s), float(max_shear)
+        self.online_gains = bool(online_gains)
+        self._model_ratio: NDArray[np.float64] | None = None
         self.pattern = pattern
         self.low, self.high = lo, hi
         self.horizon = int(horizon)
         self.n_robots = int(model.n_robots)
-        self._reset_spin()
+        self._reset_feedback()
         self.inertia_nominal = np.array([params.inertia[0, 0], params.inertia[1, 1]])
         self.gain_ratio: NDArray[np.float64] | None = None
         """(R, 2) I_hat / I_nominal for roll and pitch that the robots fly with (after the
@@ -263,14 +290,15 @@ class PatternTracking:
         self._forces, self._ref = forces, ref
         a = self.params.torque_arm_m
         self._torques = np.stack([forces @ SIGN_X * a, forces @ SIGN_Y * a], -1)  # (n, 2)
-        self.gain_ratio = self.identify_gains()
+        self._model_ratio = self.identify_gains()
+        self.gain_ratio = self._model_ratio.copy()
         loop = ref[s:s + p]
         self._wy2 = float(np.mean(loop[:, OMEGA_Y] ** 2))
         self._c0 = float(np.mean(loop[:, OMEGA_X] * loop[:, OMEGA_Y])) / max(self._wy2, 1e-300)
         self._theta_mean = float(np.mean(loop[:, THETA]))
-        self._reset_spin()
+        self._reset_feedback()
 
-    def _reset_spin(self) -> None:
+    def _reset_feedback(self) -> None:
         r = self.n_robots
         p = self.pattern.period_steps if self.pattern is not None else 1
         self._wz = np.zeros((r, p))              # measured omega_z over the last period
@@ -281,6 +309,13 @@ class PatternTracking:
         """(R,) the spin trim's lambda at each robot's last step."""
         self.kappa_hat: NDArray[np.float64] = np.zeros(r)
         """(R,) each robot's measured gyroscopic yaw coupling, eq. (1) (1/1)."""
+        self._gain_sums = np.zeros((r, 2, 6))        # eq. (2) per axis: n, sums as eq. (1)
+        self._prev_rates = np.full((r, 2), np.nan)   # last omega_x, omega_y
+        self._prev_torque = np.full((r, 2), np.nan)  # torque applied since then (N m)
+        self.online_ratio: NDArray[np.float64] = np.full((r, 2), np.nan)
+        """(R, 2) I_hat / I_nominal measured in flight, eq. (2) (NaN until reliable)."""
+        if self._model_ratio is not None:
+            self.gain_ratio = self._model_ratio.copy()
 
     def _spin_trim(self, x: NDArray[np.float64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
         """Update eq. (1), the period's mean omega_z and its integral with states x of robots
@@ -319,11 +354,37 @@ class PatternTracking:
         self.shear[idx] = lam
         return lam
 
+    def _online_update(self, x: NDArray[np.float64], idx: NDArray[np.int64]) -> None:
+        """Add the last step of robots idx to eq. (2); fly with its inertia where reliable."""
+        assert self._model_ratio is not None and self.gain_ratio is not None
+        dt = self.params.control_dt_s
+        w = x[:, [OMEGA_X, OMEGA_Y]]
+        t = self._prev_torque[idx]
+        have = np.isfinite(t).all(axis=1) & np.isfinite(self._prev_rates[idx]).all(axis=1) & (
+            np.isfinite(w).all(axis=1))
+        d = (w - self._prev_rates[idx]) / dt
+        new = np.stack([np.ones_like(d), t, t * t, d, t * d, d * d], -1)   # (k, 2, 6)
+        self._gain_sums[idx[have]] += new[have]
+        self._prev_rates[idx] = w
+        n, st, stt, sd, std, sdd = np.moveaxis(self._gain_sums[idx], -1, 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sxx, sxy, syy = stt - st * st / n, std - st * sd / n, sdd - sd * sd / n
+            slope = sxy / sxx
+            se = np.sqrt(np.maximum(syy - slope * sxy, 0.0) / (n - 2) / sxx)
+            ratio = 1.0 / (slope * self.inertia_nominal[None])
+        lo, hi = RATIO_BOUNDS
+        min_n = max(20, ONLINE_MIN_PERIODS * self._wz.shape[1])
+        with np.errstate(invalid="ignore"):
+            ok = ((n >= min_n) & np.isfinite(slope) & np.isfinite(se) & (slope > ONLINE_T * se)
+                  & (ratio >= lo) & (ratio <= hi))
+        self.online_ratio[idx] = np.where(ok, ratio, np.nan)
+        self.gain_ratio[idx] = np.where(ok, ratio, self._model_ratio[idx])
+
     # ------------------------------------------------------------------ planner API
     def reset(self) -> None:
         self.step_count = 0
         if self._forces is not None:
-            self._reset_spin()
+            self._reset_feedback()
 
     def plan(self, states: ArrayLike, index: ArrayLike | None = None) -> NDArray[np.float64]:
         """Forces (k, 4) in N for states (k, 12) of robots ``index``; one control step."""
@@ -340,6 +401,8 @@ class PatternTracking:
         k, s, p = self.step_count, self.pattern.startup_steps, self.pattern.period_steps
         if k >= s + p:
             k = s + (k - s) % p
+        if self.online_gains:
+            self._online_update(x, idx)
         ref, ratio = self._ref[k], self.gain_ratio[idx]
         inertia = ratio * self.inertia_nominal[None]
         tau_pat = self._torques[k][None]
@@ -353,6 +416,10 @@ class PatternTracking:
         self.step_count += 1
         acc_x, acc_y = attitude_pd(x, ref, self.wn, self.zeta)
         tau = ((ratio - 1.0) * tau_pat + inertia * np.stack([acc_x, acc_y], -1) + extra)
-        out = self._forces[k][None] + torque_to_forces(tau[:, 0], tau[:, 1],
-                                                       self.params.torque_arm_m)
-        return np.clip(out, self.low, self.high)
+        out = np.clip(self._forces[k][None] + torque_to_forces(tau[:, 0], tau[:, 1],
+                                                               self.params.torque_arm_m),
+                      self.low, self.high)
+        if self.online_gains:
+            a = self.params.torque_arm_m
+            self._prev_torque[idx] = np.stack([out @ SIGN_X * a, out @ SIGN_Y * a], -1)
+        return out
