@@ -72,7 +72,8 @@ def test_packaged_config_and_quick_profile():
                                                           "limit_tracking_L10",
                                                           "limit_tracking_physical_L20",
                                                           "limit_tracking_physical_trim_L20",
-                                                          "limit_tracking_physical_online_L20")
+                                                          "limit_tracking_physical_online_L20",
+                                                          "limit_tracking_physical_online_L10")
                    for c in ("nominal", "variation") for s in range(3)}
     assert extra == {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
