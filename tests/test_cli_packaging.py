@@ -48,6 +48,32 @@ def test_every_help_shows_defaults_and_no_rest_markup():
     assert "    ionocraft mbrl --preset paper" in mbrl  # examples keep their layout
 
 
+def test_help_and_light_commands_do_not_import_torch():
+    """`ionocraft --help` and a command that needs no torch build only what they show: the
+    other commands appear by name and one-line help, and torch (2-3 s to import) is not
+    loaded. The one-line help of each command is its module's HELP, in both parsers."""
+    code = ("import sys; from ionocraft import cli\n"
+            "for argv in (['--help'], ['--threads', '1', 'lie-table', '--help'], ['-v', 'demo',"
+            " '--help'], ['mbrll']):\n"
+            "    try: cli.main(argv)\n"
+            "    except SystemExit: pass\n"
+            "print('torch' in sys.modules)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert run.stdout.strip().splitlines()[-1] == "False", run.stdout[-2000:]
+    assert "model-based RL trials" in run.stdout  # mbrl listed by its stub
+    assert "invalid choice: 'mbrll'" in run.stderr
+    full = cli.build_parser()._subparsers._group_actions[0]
+    light = cli.build_parser(only="")._subparsers._group_actions[0]
+    assert sorted(full.choices) == sorted(light.choices)
+    helps = {a.dest: a.help for a in full._choices_actions}
+    assert helps == {a.dest: a.help for a in light._choices_actions}
+    argv = ["--threads", "2", "-vv", "mbrl", "--robots", "3"]
+    assert cli.command_in(argv, full.choices) == "mbrl"
+    assert cli.command_in(["--threads", "mbrl"], full.choices) is None  # mbrl is the value
+    assert cli.command_in(["-h"], full.choices) is None
+
+
 def test_strip_rest():
     s = cli.strip_rest("see :func:`ionocraft.models.logs.load_flight_log`, "
                        ":mod:`~ionocraft.models.data` and ``--out``; example::\n")

@@ -1,8 +1,11 @@
 """Command-line interface: ``ionocraft [-v | -q] <command> ...``.
 
-Each command lives in its own module under :mod:`ionocraft.commands` and exposes
-``register(subparsers)``, which adds a sub-parser whose ``func(args) -> int`` runs it.
-Commands are discovered automatically, so adding one means adding one file.
+Each command lives in its own module under :mod:`ionocraft.commands` and exposes ``NAME``,
+``HELP`` (its line in ``ionocraft --help``) and ``register(subparsers)``, which adds a
+sub-parser whose ``func(args) -> int`` runs it. Commands are discovered automatically, so
+adding one means adding one file. Only the invoked command's ``register`` runs; the others
+are listed by name and help, so what a heavy command imports to build its options (torch)
+costs nothing to the rest.
 
 Shared behaviour, applied here to every command:
 
@@ -123,7 +126,40 @@ def _add_verbosity(p: argparse.ArgumentParser, top: bool) -> None:
                    help="only errors in the log output on stderr")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _commands() -> dict[str, Any]:
+    """Each command module by the name it registers (:data:`NAME`); importing one is cheap,
+    its ``register`` may import what its options need (torch for ``mbrl``)."""
+    modules = {}
+    for info in sorted(pkgutil.iter_modules(ionocraft.commands.__path__), key=lambda m: m.name):
+        if not info.name.startswith("_"):
+            module = importlib.import_module(f"ionocraft.commands.{info.name}")
+            modules[module.NAME] = module
+    return modules
+
+
+_OPTIONS_WITH_VALUE = frozenset({"--threads"})
+
+
+def command_in(argv: Sequence[str], names: Sequence[str]) -> str | None:
+    """The command that ``argv`` invokes: its first word that is not a top-level option (or
+    an option's value), if that word is a command name; None otherwise (``--help``, no
+    command, a misspelt one)."""
+    skip = False
+    for word in argv:
+        if skip:
+            skip = False
+        elif word in _OPTIONS_WITH_VALUE:
+            skip = True
+        elif not word.startswith("-"):
+            return word if word in names else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command; with ``only``, that command's in full and the others'
+    name and one-line help only (``only=""``: every command that way), so that
+    ``ionocraft --help`` and a light command do not import what a heavy one needs (torch).
+    ``ionocraft --help`` went from 2.3-3.7 s to 0.5 s."""
     parser = Parser(
         prog="ionocraft",
         description="Simulator, nonholonomic analysis and model-based RL for the ionocraft.",
@@ -132,11 +168,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_verbosity(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for info in sorted(pkgutil.iter_modules(ionocraft.commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"ionocraft.commands.{info.name}")
-        module.register(sub)
+    for name, module in _commands().items():
+        if only is None or name == only:
+            module.register(sub)
+        else:
+            sub.add_parser(name, help=module.HELP)
     for p in sub.choices.values():
         try:
             _add_verbosity(p, top=False)
@@ -198,7 +234,9 @@ def _silence_stdout() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        words = sys.argv[1:] if argv is None else list(argv)
+        only = command_in(words, list(_commands())) or ""  # no command: help or an error
+        args = build_parser(only=only).parse_args(words)
     except KeyboardInterrupt:
         print("ionocraft: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

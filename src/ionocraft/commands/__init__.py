@@ -1,1 +1,1 @@
-"""One module per CLI command; each defines ``register(subparsers)``."""
+"""One module per CLI command; each defines ``NAME``, ``HELP`` and ``register(subparsers)``."""

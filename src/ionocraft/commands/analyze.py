@@ -14,10 +14,13 @@ from typing import Any
 
 from ionocraft.analysis.report import analyze
 
+NAME = "analyze"
+HELP = "Lie brackets, accessibility and linear controllability"
+"""The command's name and its one line in ``ionocraft --help``."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("analyze", help="Lie brackets, accessibility and linear controllability",
-                       description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
     p.add_argument("--json", action="store_true", help="print JSON only")
     p.add_argument("--depth", type=int, default=4,

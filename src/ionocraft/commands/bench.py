@@ -17,9 +17,13 @@ from typing import Any
 WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention")
 
 
+NAME = "bench"
+HELP = "benchmarks beside same-process references"
+"""The command's name and its one line in ``ionocraft --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="benchmarks beside same-process references",
-                       description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("what", nargs="?", default="all", choices=WHATS,
                    help="which benchmark (see above)")
     p.add_argument("--json", action="store_true", help="print JSON only")

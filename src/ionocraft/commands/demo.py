@@ -15,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+NAME = "demo"
+HELP = "fly a short open-loop pitch/roll cycle and plot it"
+"""The command's name and its one line in ``ionocraft --help``."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="fly a short open-loop pitch/roll cycle and plot it",
-                       description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
     p.add_argument("--seconds", type=float, default=3.0, help="flight length cap (s)")
     p.add_argument("--hold", type=int, default=4,

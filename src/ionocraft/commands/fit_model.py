@@ -20,12 +20,15 @@ import json
 from pathlib import Path
 from typing import Any
 
+NAME = "fit-model"
+HELP = "train a dynamics model on flight logs, report held-out multi-step error"
+"""The command's name and its one line in ``ionocraft --help``."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ionocraft.models.train import PROFILES
 
-    p = sub.add_parser("fit-model", help="train a dynamics model on flight logs, report "
-                                          "held-out multi-step error", description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("logs", nargs="+", metavar="LOG", help="flight-log files (.csv / .npz)")
     p.add_argument("--out", default="results/fit_model", help="output folder")
     p.add_argument("--profile", default="published", choices=sorted(PROFILES),

@@ -17,10 +17,13 @@ import argparse
 import json
 from typing import Any
 
+NAME = "lie-table"
+HELP = "paper Table II: Lie-bracket eps vs yaw rate vs stop"
+"""The command's name and its one line in ``ionocraft --help``."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("lie-table", help="paper Table II: Lie-bracket eps vs yaw rate vs stop",
-                       description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
     p.add_argument("--json", action="store_true", help="print JSON only")
     p.add_argument("--eps", type=float, nargs="+", default=None,

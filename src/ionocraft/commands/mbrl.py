@@ -112,8 +112,13 @@ def _default(key: str) -> Any:
     return value
 
 
+NAME = "mbrl"
+HELP = "model-based RL trials (probabilistic models + sampling MPC)"
+"""The command's name and its one line in ``ionocraft --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("mbrl", help="model-based RL trials (probabilistic models + sampling MPC)",
+    p = sub.add_parser(NAME, help=HELP,
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from ionocraft.mbrl import DEFAULT_CANDIDATES
     from ionocraft.rewards import REWARDS, get_reward

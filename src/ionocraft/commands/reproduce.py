@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import argparse
 
+NAME = "reproduce"
+HELP = "reproduce the paper's tables and figures, with report"
+"""The command's name and its one line in ``ionocraft --help``."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures, with report",
-                       description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("--quick", action="store_true",
                    help="reduced sizes (few robots, short trials): a few minutes")
     p.add_argument("--beyond", action="store_true",

@@ -24,11 +24,14 @@ from ionocraft.control.yaw_limit import (
     yaw_limit_rows,
 )
 
+NAME = "yaw-limit"
+HELP = ("highest sustainable yaw rate inside an attitude window (trajectory optimisation, "
+        "verified in BatchSimulator)")
+"""The command's name and its one line in ``ionocraft --help``."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("yaw-limit", help="highest sustainable yaw rate inside an attitude "
-                       "window (trajectory optimisation, verified in BatchSimulator)",
-                       description=__doc__)
+    p = sub.add_parser(NAME, help=HELP, description=__doc__)
     p.add_argument("--preset", default="paper", help="parameter preset (default: paper)")
     p.add_argument("--window", type=float, nargs="+", default=list(DEFAULT_WINDOWS_DEG),
                    metavar="DEG", help="attitude windows L in degrees (default: 10 20 30 45)")
