@@ -394,3 +394,44 @@ def test_online_gains_measure_the_inertia_a_wrong_model_misses(physical_loop):
     pl.reset()                                  # a new flight starts from the model's gains
     np.testing.assert_array_equal(pl.gain_ratio, pl._model_ratio)
     assert np.isnan(pl.online_ratio).all()
+
+
+def test_trial_records_say_what_each_robot_flew_with(monkeypatch, physical_loop,
+                                                     one_torch_thread):
+    """A tracking trial's records carry, per robot, the inertia its model named, the one it
+    measured in flight and the one it flew with (ratios to nominal, beside the true
+    ``inertia_xx_scale``), kappa_hat and the shear. With the re-fly rule (every physical
+    loop turns > 5 deg in a step, so each flight is flown again) they are the kept flight's:
+    eq. (2) recomputed from the kept flight's own states and torques gives the same value."""
+    import ionocraft.planners.tracking as tr
+    from conftest import tiny_mbrl_config
+    from ionocraft.mbrl import PlannerConfig, run_mbrl
+    from ionocraft.params import get_preset
+
+    monkeypatch.setattr(tr, "tracked_schedule", lambda *a, **k: physical_loop)
+    cfg = tiny_mbrl_config(
+        preset="physical", condition="variation", oracle=True, n_robots=3, n_trials=1,
+        max_steps=120, reward="progress@20", refly_jump_deg=5.0, refly_attempts=2,
+        planner=PlannerConfig("tracking", horizon=1, n_candidates=0, options={
+            "natural_frequency_rad_s": 60.0, "spin_feedback_per_s": 10.0,
+            "online_gains": True}))
+    run = run_mbrl(cfg)
+    phys = get_preset("physical")
+    a, nominal = phys.torque_arm_m, phys.inertia[0, 0]
+    flights = run.flights[1]
+    recs = [r for r in run.records if r["trial"] == 1]
+    assert "inertia_xx_online" not in run.records[0]              # trial 0: random actions
+    for j, r in enumerate(recs):
+        assert r["reflown"] == 2 and not r["crashed"]
+        true = np.array([r["inertia_xx_scale"], r["inertia_yy_scale"]])
+        model = np.array([r["inertia_xx_model"], r["inertia_yy_model"]])
+        online = np.array([r["inertia_xx_online"], r["inertia_yy_online"]])
+        np.testing.assert_allclose(model, true, rtol=0.03)        # the true model's response
+        np.testing.assert_allclose(online, true, rtol=0.02)
+        assert [r["inertia_xx_flown"], r["inertia_yy_flown"]] == list(online)
+        assert abs(r["shear"]) <= 0.5 and np.isfinite(r["kappa_hat"])
+        n = int(flights.steps[j])
+        w = flights.states[j, :n, 9]
+        tau = flights.actions[j, : n - 1] @ SIGN_X * a
+        slope = np.polyfit(tau, np.diff(w) / phys.control_dt_s, 1)[0]
+        assert r["inertia_xx_online"] == pytest.approx(1.0 / (slope * nominal), rel=1e-9)

@@ -32,6 +32,11 @@ class Controller:
         """Index of the primitive chosen at the last step (constrained planner), else None."""
         return None
 
+    def flight_record(self) -> dict[str, NDArray[np.float64]]:
+        """Per robot, what the controller measured or flew with in the flight just flown,
+        for the trial records (name -> (R,) values); empty for most controllers."""
+        return {}
+
 
 class RandomController(Controller):
     """Each thruster U(low, high) every step, from each robot's own generator."""
@@ -82,6 +87,9 @@ class SubsetController(Controller):
     def choices(self) -> NDArray[np.int64] | None:
         return self.ctrl.choices()
 
+    def flight_record(self) -> dict[str, NDArray[np.float64]]:
+        return {k: np.asarray(v)[self.members] for k, v in self.ctrl.flight_record().items()}
+
 
 class PlannerController(Controller):
     """A planner of :mod:`ionocraft.planners` as a controller."""
@@ -101,6 +109,10 @@ class PlannerController(Controller):
 
     def choices(self) -> NDArray[np.int64] | None:
         return getattr(self.planner, "last_choice", None)
+
+    def flight_record(self) -> dict[str, NDArray[np.float64]]:
+        record = getattr(self.planner, "flight_record", None)
+        return dict(record()) if callable(record) else {}
 
 
 class OpenLoopController(Controller):

@@ -93,13 +93,15 @@ def _trial_controller(config: MBRLConfig, trial: int, ids: Sequence[int], model:
 
 
 def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBatch,
-              model: Any) -> tuple[Flights, NDArray[np.int64]]:
+              model: Any, record: dict[str, NDArray[np.float64]] | None = None,
+              ) -> tuple[Flights, NDArray[np.int64]]:
     """Fly one trial of the robots ``ids``, with the re-fly rule (``refly_jump_deg``).
 
     Returns the kept flights and, per robot, how many times its flight was flown again.
     A re-flown robot gets fresh start-state, noise and action streams (``attempt`` k of
     :func:`seed_sequence`), so whether and how a robot is re-flown does not depend on the
-    others.
+    others. ``record``, if given, is filled with the controller's
+    :meth:`~ionocraft.mbrl.controllers.Controller.flight_record` of the kept flights.
     """
     params = config.params
     n = len(ids)
@@ -107,8 +109,12 @@ def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBa
     attempts = np.zeros(n, dtype=np.int64)
     x0 = initial_state_batch(config, trial, ids)
     noise = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in ids]
-    flights = fly(_trial_controller(config, trial, ids, model, attempts), params, batch, x0,
-                  noise, steps)
+    ctrl: Controller = _trial_controller(config, trial, ids, model, attempts)
+    flights = fly(ctrl, params, batch, x0, noise, steps)
+    kept = {k: np.array(v, dtype=float) for k, v in ctrl.flight_record().items()}
+    if record is not None:
+        record.clear()
+        record.update(kept)
     if not config.refly_jump_deg:
         return flights, attempts
     limit = np.radians(float(config.refly_jump_deg))
@@ -125,6 +131,9 @@ def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBa
                  for j in redo]
         again = fly(ctrl, params, batch.subset(redo), x0, noise, steps)
         flights = flights.with_rows(redo, again)
+        for k, v in ctrl.flight_record().items():
+            if k in kept:
+                kept[k][redo] = v
         redo = redo[angle_jumps(again.states, limit)]
     return flights, attempts
 
@@ -153,7 +162,8 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
         else:
             dyn, train_s, held = train_models(config, trial, data, ids)
             model = dyn
-    flights, reflown = fly_trial(config, trial, ids, batch, model)
+    extra: dict[str, NDArray[np.float64]] = {}
+    flights, reflown = fly_trial(config, trial, ids, batch, model, record=extra)
     metrics = flights.metrics(config.max_steps)
     dt = params.control_dt_s
     drop = config.train.drop_final_transition
@@ -189,6 +199,7 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
         rec["inertia_xx_scale"] = float(batch.inertia[j, 0, 0] / params.inertia[0, 0])
         rec["inertia_yy_scale"] = float(batch.inertia[j, 1, 1] / params.inertia[1, 1])
         rec["preset"] = config.preset
+        rec.update({k: float(v[j]) for k, v in extra.items()})  # the controller's own
         records.append(rec)
     return TrialResult(trial, records, flights, dyn, train_s)
 

@@ -380,6 +380,26 @@ class PatternTracking:
         self.online_ratio[idx] = np.where(ok, ratio, np.nan)
         self.gain_ratio[idx] = np.where(ok, ratio, self._model_ratio[idx])
 
+    def flight_record(self) -> dict[str, NDArray[np.float64]]:
+        """Per robot (R,), after a flight, for the trial records (ratios to the nominal
+        inertia, comparable with the records' true ``inertia_xx_scale``):
+        ``inertia_xx_model`` / ``_yy_model`` the model's identified I_hat (NaN where it showed
+        no positive response), ``inertia_xx_online`` / ``_yy_online`` the in-flight estimate,
+        eq. (2), at the flight's end (NaN where none was reliable or the option is off),
+        ``inertia_xx_flown`` / ``_yy_flown`` what the robot flew with at the end,
+        ``kappa_hat`` eq. (1) and ``shear`` the trim's lambda at the last step. Empty
+        before the first plan."""
+        if self.gain_ratio is None or self.identified_ratio is None:
+            return {}
+        out = {}
+        for name, values in (("model", self.identified_ratio), ("online", self.online_ratio),
+                             ("flown", self.gain_ratio)):
+            out[f"inertia_xx_{name}"] = values[:, 0].copy()
+            out[f"inertia_yy_{name}"] = values[:, 1].copy()
+        out["kappa_hat"] = self.kappa_hat.copy()
+        out["shear"] = self.shear.copy()
+        return out
+
     # ------------------------------------------------------------------ planner API
     def reset(self) -> None:
         self.step_count = 0
