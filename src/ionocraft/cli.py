@@ -25,6 +25,7 @@ Shared behaviour, applied here to every command:
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import logging
 import os
@@ -126,6 +127,7 @@ def _add_verbosity(p: argparse.ArgumentParser, top: bool) -> None:
                    help="only errors in the log output on stderr")
 
 
+@functools.lru_cache(maxsize=1)
 def _commands() -> dict[str, Any]:
     """Each command module by the name it registers (:data:`NAME`); importing one is cheap,
     its ``register`` may import what its options need (torch for ``mbrl``)."""

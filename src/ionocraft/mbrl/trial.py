@@ -111,10 +111,9 @@ def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBa
     noise = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in ids]
     ctrl: Controller = _trial_controller(config, trial, ids, model, attempts)
     flights = fly(ctrl, params, batch, x0, noise, steps)
-    kept = {k: np.array(v, dtype=float) for k, v in ctrl.flight_record().items()}
-    if record is not None:
-        record.clear()
-        record.update(kept)
+    kept = {} if record is None else record      # filled in place, re-flights included
+    kept.clear()
+    kept.update({k: np.array(v, dtype=float) for k, v in ctrl.flight_record().items()})
     if not config.refly_jump_deg:
         return flights, attempts
     limit = np.radians(float(config.refly_jump_deg))

@@ -78,7 +78,6 @@ def _plan_act(name: str, z: torch.Tensor, aux: torch.Tensor) -> None:
         _act_forward(name, z, z, aux)
 
 
-
 class LearnedDynamics:
     """Predictor and candidate evaluator for R robots (see module docstring).
 

@@ -138,6 +138,28 @@ def tracked_schedule(preset: str, window_deg: float, authority: float, collectiv
                      authority=authority).pattern
 
 
+def _ls_terms(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """One sample of a running least-squares fit of d on p (with a constant), as the
+    increments (1, p, p^2, d, p d, d^2) of its sums, on a new last axis."""
+    return np.stack([np.ones_like(d), p, p * p, d, p * d, d * d], -1)
+
+
+def _ls_fit(sums: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """Slope, its standard error and the sample count of the running fits whose sums
+    (:func:`_ls_terms`) are on the last axis (NaN / inf where a fit is not yet defined)."""
+    n, sp, spp, sd, spd, sdd = np.moveaxis(sums, -1, 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sxx, sxy, syy = spp - sp * sp / n, spd - sp * sd / n, sdd - sd * sd / n
+        slope = sxy / sxx
+        se = np.sqrt(np.maximum(syy - slope * sxy, 0.0) / (n - 2) / sxx)
+    return slope, se, n
+
+
+def _axis_torques(forces: NDArray[np.float64], arm_m: float) -> NDArray[np.float64]:
+    """Roll and pitch torques (..., 2) in N m of thruster forces (..., 4) in N."""
+    return np.stack([forces @ SIGN_X * arm_m, forces @ SIGN_Y * arm_m], -1)
+
+
 class PatternTracking:
     """The tracked limit pattern with per-robot gains identified from ``model``.
 
@@ -288,8 +310,7 @@ class PatternTracking:
                         "per period", gap)
         self.orbit_gap = gap
         self._forces, self._ref = forces, ref
-        a = self.params.torque_arm_m
-        self._torques = np.stack([forces @ SIGN_X * a, forces @ SIGN_Y * a], -1)  # (n, 2)
+        self._torques = _axis_torques(forces, self.params.torque_arm_m)  # (n, 2)
         self._model_ratio = self.identify_gains()
         self.gain_ratio = self._model_ratio.copy()
         loop = ref[s:s + p]
@@ -327,15 +348,10 @@ class PatternTracking:
         have = np.isfinite(prev).all(axis=1) & np.isfinite(w).all(axis=1)
         prod = 0.5 * (prev[:, 0] * prev[:, 1] + w[:, 0] * w[:, 1])
         d = (w[:, 2] - prev[:, 2]) / dt
-        new = np.stack([np.ones_like(d), prod, prod * prod, d, prod * d, d * d], -1)
-        self._sums[idx[have]] += new[have]
+        self._sums[idx[have]] += _ls_terms(prod, d)[have]
         self._prev[idx] = w
         self._wz[idx, self.step_count % period] = w[:, 2]
-        n, sp, spp, sd, spd, sdd = self._sums[idx].T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sxx, sxy, syy = spp - sp * sp / n, spd - sp * sd / n, sdd - sd * sd / n
-            kappa = sxy / sxx
-            se = np.sqrt(np.maximum(syy - kappa * sxy, 0.0) / (n - 2) / sxx)
+        kappa, se, n = _ls_fit(self._sums[idx])
         fit = np.isfinite(kappa) & np.isfinite(se) & (n >= 3)
         self.kappa_hat[idx] = np.where(fit, kappa, 0.0)
         on = (fit & (n >= 2 * period) & (np.abs(kappa) >= KAPPA_MIN)
@@ -363,14 +379,10 @@ class PatternTracking:
         have = np.isfinite(t).all(axis=1) & np.isfinite(self._prev_rates[idx]).all(axis=1) & (
             np.isfinite(w).all(axis=1))
         d = (w - self._prev_rates[idx]) / dt
-        new = np.stack([np.ones_like(d), t, t * t, d, t * d, d * d], -1)   # (k, 2, 6)
-        self._gain_sums[idx[have]] += new[have]
+        self._gain_sums[idx[have]] += _ls_terms(t, d)[have]      # (k, 2, 6)
         self._prev_rates[idx] = w
-        n, st, stt, sd, std, sdd = np.moveaxis(self._gain_sums[idx], -1, 0)
+        slope, se, n = _ls_fit(self._gain_sums[idx])
         with np.errstate(divide="ignore", invalid="ignore"):
-            sxx, sxy, syy = stt - st * st / n, std - st * sd / n, sdd - sd * sd / n
-            slope = sxy / sxx
-            se = np.sqrt(np.maximum(syy - slope * sxy, 0.0) / (n - 2) / sxx)
             ratio = 1.0 / (slope * self.inertia_nominal[None])
         lo, hi = RATIO_BOUNDS
         min_n = max(20, ONLINE_MIN_PERIODS * self._wz.shape[1])
@@ -440,6 +452,5 @@ class PatternTracking:
                                                                self.params.torque_arm_m),
                       self.low, self.high)
         if self.online_gains:
-            a = self.params.torque_arm_m
-            self._prev_torque[idx] = np.stack([out @ SIGN_X * a, out @ SIGN_Y * a], -1)
+            self._prev_torque[idx] = _axis_torques(out, self.params.torque_arm_m)
         return out
