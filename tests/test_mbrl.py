@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import tiny_mbrl_config
 from ionocraft.experiments.mbrl import (
@@ -83,6 +84,44 @@ def test_robot_results_do_not_depend_on_the_batch():
     np.testing.assert_allclose(one1.flights.states[0], full1.flights.states[1], rtol=1e-9,
                                atol=1e-12)
     assert one1.records[0]["robot"] == 1
+
+
+def test_robot_workers_give_the_one_process_run(tmp_path):
+    """Two processes sharing each trial's robots (reproduce / mbrl --robot-workers): the
+    same records, flights and model as one process, and run_info.json says how it ran. The
+    grey box: its model, used for planning, must travel back from the workers too."""
+    cfg = tiny(condition="variation", n_robots=3, n_trials=2, refly_jump_deg=5.0,
+               model=ModelConfig(hidden=16, layers=2, angles="kinematic"))
+    one = run_experiment(cfg, tmp_path / "one", references=[])
+    two = run_experiment(cfg, tmp_path / "two", references=[], robot_workers=2)
+    assert strip(read_csv(two / "trials.csv")) == strip(read_csv(one / "trials.csv"))
+    for t in range(3):
+        a, b = load_flights(one / "flights" / f"trial_{t}.npz"), load_flights(
+            two / "flights" / f"trial_{t}.npz")
+        np.testing.assert_array_equal(a.states, b.states)
+        np.testing.assert_array_equal(a.actions, b.actions)
+    from ionocraft.models import load_dynamics
+
+    m1, m2 = load_dynamics(one / "models" / "last"), load_dynamics(two / "models" / "last")
+    assert m2.n_robots == 3
+    for p1, p2 in zip(m1.net.parameters(), m2.net.parameters(), strict=True):
+        assert torch.equal(p1, p2)
+    torch.testing.assert_close(m2.input_norm.mean, m1.input_norm.mean, rtol=0, atol=0)
+    assert json.loads((two / "run_info.json").read_text())["robot_workers"] == 2
+    with pytest.raises(ValueError, match="robot workers must be a positive integer"):
+        run_experiment(cfg, tmp_path / "bad", references=[], robot_workers=0)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_robot_shards_keep_order_and_cover_every_robot():
+    from ionocraft.mbrl.trial import robot_shards
+
+    assert robot_shards(5, 2) == [[0, 1, 2], [3, 4]]
+    assert robot_shards(2, 8) == [[0], [1]]
+    assert robot_shards(4, 1) == [[0, 1, 2, 3]]
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="positive integer"):
+            robot_shards(4, bad)
 
 
 def test_conditions_set_robots_and_start_states():
@@ -184,7 +223,7 @@ def test_primitive_similarity():
     assert 0.2 < null["mean"] < 0.6
 
 
-def test_cli_runs_tiny(tmp_path):
+def test_cli_runs_tiny(tmp_path, capsys):
     from ionocraft.cli import main
 
     out = tmp_path / "cli"
@@ -195,11 +234,15 @@ def test_cli_runs_tiny(tmp_path):
     assert (out / "figures" / "learning_curve.png").is_file()
     assert main(["mbrl", "--replot", str(out)]) == 0
     assert main(["mbrl", "--planner", "random", "--iterations", "3", "--out", str(out)]) == 2
+    assert main(["mbrl", "--robot-workers", "0", "--out", str(tmp_path / "none")]) == 2
+    assert "--robot-workers must be a positive integer" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()
 
 
 def test_cli_resumes_an_interrupted_run_and_restart_starts_over(tmp_path):
     """The same command continues a run cut after trial 1 and ends with the uninterrupted
-    run's numbers; a different configuration in the folder is refused; --restart starts over."""
+    run's numbers (resumed with its robots shared by two processes: the same numbers); a
+    different configuration in the folder is refused; --restart starts over."""
     from ionocraft.cli import main
 
     args = ["mbrl", "--robots", "2", "--steps", "20", "--candidates", "8", "--horizon", "2",
@@ -211,7 +254,7 @@ def test_cli_resumes_an_interrupted_run_and_restart_starts_over(tmp_path):
     write_csv(cut / "trials.csv", [r for r in rows if r["trial"] <= 1])  # "killed" mid-run
     (cut / "flights" / "trial_2.npz").unlink()
     kept = (cut / "flights" / "trial_1.npz").stat().st_mtime_ns
-    assert main([*args, "--trials", "2", "--out", str(cut)]) == 0
+    assert main([*args, "--trials", "2", "--out", str(cut), "--robot-workers", "2"]) == 0
     assert (cut / "flights" / "trial_1.npz").stat().st_mtime_ns == kept  # not flown again
     assert (cut / "flights" / "trial_2.npz").is_file()
     def numbers(path):  # every column but the wall-clock ones; NaN == NaN
@@ -372,3 +415,18 @@ def test_flight_phases_scores_long_flights_only(tmp_path):
     assert abs(st["frequency_median_hz"] - 1.5) <= 0.2
     loop = 0.5 * 0.1**2 * 2 * np.pi * 1.5  # a^2 w / 2 for the loop, 0 for the line
     assert st["abs_loop_area_median"] == pytest.approx(np.median([loop, 0.0]), rel=0.05)
+
+
+def test_reproduce_units_share_robots_as_the_environment_says(tmp_path, monkeypatch):
+    """``reproduce --robot-workers N`` reaches the MBRL unit wherever it runs through
+    IONOCRAFT_ROBOT_WORKERS; the unit's result (its fingerprint's content) is unchanged."""
+    from ionocraft.experiments.units import mbrl_unit
+    from ionocraft.runtime.threads import ROBOT_WORKERS_ENV
+
+    cfg = tiny(n_robots=2, n_trials=1).to_dict()
+    monkeypatch.setenv(ROBOT_WORKERS_ENV, "2")
+    two = mbrl_unit(cfg, [], None, tmp_path / "two")
+    assert json.loads((tmp_path / "two" / "run_info.json").read_text())["robot_workers"] == 2
+    monkeypatch.delenv(ROBOT_WORKERS_ENV)
+    one = mbrl_unit(cfg, [], None, tmp_path / "one")
+    assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)

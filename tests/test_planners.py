@@ -204,3 +204,25 @@ def test_oracle_mpc_beats_random_on_sliding_reward():
 def test_bad_configuration_raises(bad):
     with pytest.raises(ValueError):
         bad(ToyModel(TARGETS))
+
+
+def test_joined_models_predict_what_each_part_predicts():
+    """LearnedDynamics.concat (robot groups trained in worker processes, joined): robot j of
+    the joined model is robot j of its part; parts that differ in more than robots fail."""
+    from ionocraft.models import LearnedDynamics
+
+    a, b = small_learned_model(2, seed=0), small_learned_model(3, seed=1)
+    both = LearnedDynamics.concat([a, b])
+    assert both.n_robots == 5
+    x = torch.randn(5, 7, 12) * 0.05
+    u = torch.rand(5, 7, 4) * 7.5e-4
+    want = torch.cat([a.predict(x[:2], u[:2]), b.predict(x[2:], u[2:])])
+    torch.testing.assert_close(both.predict(x, u), want, rtol=1e-6, atol=1e-7)
+    rng = np.random.default_rng(2)
+    xs = rng.normal(scale=0.05, size=(40, 12))
+    other, _ = train_dynamics([Transitions(xs, rng.uniform(0, 7.5e-4, (40, 4)), xs)],
+                              ModelConfig(hidden=8, layers=2), TrainConfig(epochs=1), [0])
+    with pytest.raises(ValueError, match="differ in more than their robots"):
+        LearnedDynamics.concat([a, other])
+    with pytest.raises(ValueError, match="at least one"):
+        LearnedDynamics.concat([])

@@ -224,3 +224,16 @@ def test_planner_ceiling_config_errors(tmp_path):
         p.write_text(f"[planner_ceiling]\n{text}\n")
         with pytest.raises(ConfigError, match=message):
             load_config(path=p)
+
+
+def test_bad_robot_workers_fail_before_anything_is_written(tmp_path, monkeypatch):
+    from ionocraft.experiments.reproduce import reproduce
+    from ionocraft.runtime.threads import ROBOT_WORKERS_ENV
+
+    monkeypatch.delenv(ROBOT_WORKERS_ENV, raising=False)
+    with pytest.raises(ValueError, match="--robot-workers must be a positive integer"):
+        reproduce(tmp_path / "a", quick=True, robot_workers=0, show_progress=False)
+    monkeypatch.setenv(ROBOT_WORKERS_ENV, "many")
+    with pytest.raises(ValueError, match="IONOCRAFT_ROBOT_WORKERS must be a positive"):
+        reproduce(tmp_path / "b", quick=True, show_progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

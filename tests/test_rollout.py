@@ -171,3 +171,18 @@ def test_block_noise_is_independent_of_other_blocks():
     with pytest.raises(ValueError, match="noise block"):
         BatchSimulator(p, RobotBatch.nominal(p, 5), noise_std=0.01,
                        rng=[np.random.default_rng(0)], noise_blocks=[2])
+
+
+def test_rollouts_join_in_order_and_refuse_different_lengths():
+    from ionocraft.rollout import Rollout
+
+    def part(r, t, plan_ms, fill):
+        return Rollout(np.full((r, t + 1, 12), fill), np.full((r, t, 4), fill),
+                       np.zeros((r, t), dtype=np.int64), np.full(r, t), np.zeros(r, np.int64),
+                       0.01, t, plan_ms)
+
+    both = Rollout.concat([part(2, 5, 1.0, 0.0), part(1, 5, 4.0, 1.0)])
+    assert both.n_robots == 3 and both.plan_ms == pytest.approx(2.0)  # robot-weighted
+    assert both.states[2].min() == 1.0 and both.states[:2].max() == 0.0
+    with pytest.raises(ValueError, match="differ in max_steps"):
+        Rollout.concat([part(1, 5, 1.0, 0.0), part(1, 6, 1.0, 0.0)])

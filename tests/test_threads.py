@@ -90,3 +90,18 @@ def test_bench_table_names_machine_profile_and_reference(monkeypatch, capsys):
     assert "training, published, 25 model(s)" in out
     assert "25,000 (autograd loop)" in out and "2.00x, bit-identical" in out
     assert "1 robot(s), published" in out and "0.45" in out
+
+
+def test_robot_workers_from_flag_or_environment(monkeypatch):
+    monkeypatch.delenv(threads.ROBOT_WORKERS_ENV, raising=False)
+    assert threads.robot_workers() == 1
+    assert threads.robot_workers(3) == 3
+    monkeypatch.setenv(threads.ROBOT_WORKERS_ENV, "2")
+    assert threads.robot_workers() == 2
+    assert threads.robot_workers(4) == 4  # the flag wins
+    monkeypatch.setenv(threads.ROBOT_WORKERS_ENV, "two")
+    with pytest.raises(ValueError, match="IONOCRAFT_ROBOT_WORKERS must be a positive integer"):
+        threads.robot_workers()
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="--robot-workers must be a positive integer"):
+            threads.robot_workers(bad)

@@ -225,6 +225,28 @@ class Rollout:
             arrays[name] = a
         return replace(self, **arrays)
 
+    @classmethod
+    def concat(cls, parts: Sequence[Rollout]) -> Rollout:
+        """The flights of all ``parts``, in order (same max_steps and time step); plan_ms is
+        their robot-weighted mean."""
+        if not parts:
+            raise ValueError("concat needs at least one Rollout")
+        first = parts[0]
+        if any((p.max_steps, p.control_dt_s, p.states.shape[1:])
+               != (first.max_steps, first.control_dt_s, first.states.shape[1:])
+               for p in parts[1:]):
+            raise ValueError("concat: the rollouts differ in max_steps, time step or length")
+        def cat(name: str) -> NDArray[Any]:
+            return np.concatenate([getattr(p, name) for p in parts])
+
+        n = np.array([p.n_robots for p in parts], dtype=float)
+        plan = np.array([p.plan_ms for p in parts], dtype=float)
+        ok = np.isfinite(plan)
+        plan_ms = float(np.sum(plan[ok] * n[ok]) / np.sum(n[ok])) if ok.any() else float("nan")
+        return replace(first, states=cat("states"), actions=cat("actions"),
+                       choices=cat("choices"), steps=cat("steps"), stop=cat("stop"),
+                       plan_ms=plan_ms)
+
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         return {"states": self.states, "actions": self.actions, "choices": self.choices,
                 "steps": self.steps, "crashed": self.crashed, "stop": self.stop,

@@ -170,6 +170,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="refuse a run whose memory estimate exceeds this (GiB; 0 = no "
                         "check; default: IONOCRAFT_MEMORY_LIMIT_GB, else this machine's "
                         "memory)")
+    p.add_argument("--robot-workers", type=int, default=None, metavar="N",
+                   help="processes that share each trial's robots, so the run uses N cores "
+                        "(each its share of --threads; same results; default: "
+                        "IONOCRAFT_ROBOT_WORKERS, else 1)")
     p.add_argument("--out", default="results/mbrl", help="output folder (default: %(default)s)")
     p.add_argument("--restart", action="store_true",
                    help="start over instead of resuming the run already in --out")
@@ -291,6 +295,9 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(config.to_dict(), indent=2))
         return 0
     refs = [r for r in args.references.split(",") if r]
+    from ionocraft.runtime.threads import robot_workers
+
+    workers = robot_workers(args.robot_workers)
     out = check_output_dir(args.out, "--out", create=False)
     config.check_runnable(args.memory_limit_gb)
     console.print(f"[bold]ionocraft mbrl[/bold]: {config.condition}, R = {config.n_robots}, "
@@ -339,7 +346,7 @@ def run(args: argparse.Namespace) -> int:
             console.print(f"resuming the run in {out} (--restart to start over)")
         run_experiment(config, out, references=refs, keep_models=args.keep_models,
                        progress=progress, resume=not args.restart,
-                       memory_limit_gb=args.memory_limit_gb)
+                       memory_limit_gb=args.memory_limit_gb, robot_workers=workers)
         figs = plot_run([out], RunLayout(out).figures_dir)
     for f in figs:
         console.print(f"figure: {f}")

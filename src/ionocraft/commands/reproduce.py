@@ -34,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="units at once with --executor processes (default: the thread "
                         "budget, one thread each)")
+    p.add_argument("--robot-workers", type=int, default=None, metavar="N",
+                   help="processes that share each MBRL trial's robots inside a unit, so one "
+                        "long unit uses N cores (each its share of --threads; same results; "
+                        "default: IONOCRAFT_ROBOT_WORKERS, else 1)")
     p.add_argument("--address", help="Ray cluster address (with --executor ray)")
     p.add_argument("--only", action="append", metavar="PREFIX",
                    help="run only units whose key starts with PREFIX (repeatable), "
@@ -63,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     out = reproduce(args.out, quick=args.quick, beyond=args.beyond, config=args.config,
                     executor=args.executor, address=args.address, workers=args.workers,
+                    robot_workers=args.robot_workers,
                     show_progress=not args.no_progress, only=args.only,
                     memory_limit_gb=args.memory_limit_gb)
     Console().print(f"report: [bold]{out / 'report.md'}[/] and {out / 'report.html'}; "

@@ -80,7 +80,7 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
                    references: Sequence[str] = REFERENCES, reference_trials: int | None = None,
                    oracle_trials: int = 1, keep_models: str = "last",
                    progress: Progress | None = None, resume: bool = False,
-                   memory_limit_gb: float | None = None) -> Path:
+                   memory_limit_gb: float | None = None, robot_workers: int = 1) -> Path:
     """Run ``config`` and its references, writing a run folder (:mod:`ionocraft.runs`).
 
     Args:
@@ -107,6 +107,9 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
             like a run's without a config.json are refused rather than overwritten.
         memory_limit_gb: see :meth:`~ionocraft.mbrl.MBRLConfig.check_runnable` (checked
             before anything is written).
+        robot_workers: processes that share each trial's robots (see
+            :func:`~ionocraft.mbrl.trial.run_mbrl`); the files are the same, run_info.json
+            says how many. A run may resume with another number.
     """
     from ionocraft.models import save_dynamics
     from ionocraft.runtime.config import ConfigError
@@ -127,15 +130,19 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
             raise ConfigError(f"{key}: must be an integer in [1, {config.LIMITS['n_trials']}]"
                               f", got {value!r}")
     config.check_runnable(memory_limit_gb)
+    from ionocraft.mbrl.trial import robot_shards
+
+    robot_shards(config.n_robots, robot_workers)  # a bad value fails before anything is written
     out = check_output_dir(out, "output folder")
     with FolderLock(out, "run folder"):
         return _run_locked(config, out, list(references), reference_trials, oracle_trials,
-                           keep_models, progress, resume, save_dynamics)
+                           keep_models, progress, resume, save_dynamics, robot_workers)
 
 
 def _run_locked(config: MBRLConfig, out: Path, references: list[str],
                 reference_trials: int | None, oracle_trials: int, keep_models: str,
-                progress: Progress | None, resume: bool, save_dynamics: Any) -> Path:
+                progress: Progress | None, resume: bool, save_dynamics: Any,
+                robot_workers: int) -> Path:
     layout = RunLayout(out)
     k_ref = max(1, config.n_trials) if reference_trials is None else reference_trials
     full_config = {"mbrl": config.to_dict(), "references": list(references),
@@ -157,6 +164,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
 
     info: dict[str, Any] = {"python": platform.python_version(), "torch": torch.__version__,
                             "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
+                            "robot_workers": robot_workers,
                             "started": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": {}}
     _atomic_write(layout.run_info, json.dumps(info, indent=2))
     ref_records: list[dict[str, Any]] = list(done_refs)
@@ -197,7 +205,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
 
     if not ref_records:
         write_csv(layout.references, [])
-    run_mbrl(config, on_trial=on_trial, start=start)
+    run_mbrl(config, on_trial=on_trial, start=start, workers=robot_workers)
     info["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
     _atomic_write(layout.run_info, json.dumps(info, indent=2))
     return out

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 from importlib import resources
@@ -404,13 +405,15 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
               config: str | Path | None = None, executor: str = "local",
               address: str | None = None, show_progress: bool = True,
               only: list[str] | None = None, memory_limit_gb: float | None = None,
-              workers: int | None = None) -> Path:
+              workers: int | None = None, robot_workers: int | None = None) -> Path:
     """Run (or resume) the reproduction into ``out`` and write tables, figures and report.
 
     ``executor``: ``local`` (one unit after another in this process), ``processes``
     (``workers`` units at once in local processes, each its share of the threads; default
     workers: the thread budget) or ``ray`` (at ``address``). Each unit's wall time and peak
-    memory go to ``timings.json`` and the report.
+    memory go to ``timings.json`` and the report. ``robot_workers``: processes that share
+    each MBRL trial's robots inside a unit (sets ``IONOCRAFT_ROBOT_WORKERS``; default: that
+    variable, else 1), so one long unit can use several cores; its results are the same.
 
     ``only``: unit-key prefixes to run (e.g. ``["lie_table", "mbrl/mimic"]``); the report
     still shows every stored unit. ``beyond``: also the beyond-the-paper units (model and
@@ -423,7 +426,11 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
     """
     from ionocraft.mbrl import MBRLConfig
     from ionocraft.report.reproduction import write_report
+    from ionocraft.runtime import threads
 
+    if robot_workers is not None:
+        os.environ[threads.ROBOT_WORKERS_ENV] = str(threads.robot_workers(robot_workers))
+    threads.robot_workers()  # a bad IONOCRAFT_ROBOT_WORKERS fails before anything runs
     out = check_output_dir(out, "--out", create=False)
     cfg = load_config(quick, config, beyond=beyond)
     units = build_units(cfg)
@@ -476,6 +483,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
     log.info("units complete in %.1f s", wall)
     store.put_run_timing({"started": started, "wall_s": wall, "executor": executor,
                           "workers": getattr(ex, "workers", 1),
+                          "robot_workers": threads.robot_workers(),
                           "units_run": len([u for u in units if u.key not in stored]),
                           "peak_rss_mib": peak_rss_mib()})
     merged = {**stored, **results}

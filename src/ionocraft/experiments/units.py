@@ -88,12 +88,16 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
     """One MBRL run (all trials for R robots, batched) with its reference controllers.
 
     Writes its tables, flights and models into ``workdir``; resumes from the last completed
-    trial found there. Returns the per-robot, per-trial records.
+    trial found there. Returns the per-robot, per-trial records. The robots of each trial are
+    shared by ``IONOCRAFT_ROBOT_WORKERS`` processes (default 1; ``reproduce
+    --robot-workers``): an execution choice outside the unit's fingerprint, as the records
+    are the same.
     """
     from ionocraft.experiments.mbrl import run_experiment
     from ionocraft.mbrl import MBRLConfig
     from ionocraft.runs import RunLayout, read_csv
     from ionocraft.runtime.runner import unit_progress
+    from ionocraft.runtime.threads import robot_workers
 
     cfg = MBRLConfig.from_dict(config)
     n_refs = max(1, len(references))
@@ -112,7 +116,7 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
             unit_progress((n_refs + info["trial"] + 1) / total, note)
 
     run_experiment(cfg, workdir, references=references, reference_trials=reference_trials,
-                   progress=progress, resume=True)
+                   progress=progress, resume=True, robot_workers=robot_workers())
 
     def clean(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]

@@ -17,6 +17,9 @@ from state carried between trials, so
 * robot r's numbers do not depend on which other robots share its process (per-robot
   generators everywhere, and batched training/planning equal per-robot training/planning), so
   units of work ``robot x condition x seed`` can run anywhere (e.g. on Ray) and be merged.
+  :class:`RobotPool` does this inside one run: ``run_mbrl(config, workers=N)`` (CLI
+  ``--robot-workers N``) trains and flies each trial's robots as N groups in N processes
+  and joins them (:func:`merge_trials`), with the one-process records and flights.
 
 Conditions: ``nominal`` (symmetric nominal inertia, start at rest), ``variation`` (I_xx, I_yy
 each x U(0.85, 1.15) per robot, kept for all its trials; initial roll/pitch U(+-a) each
@@ -69,9 +72,12 @@ from ionocraft.mbrl.streams import build_robots, initial_state_batch
 from ionocraft.mbrl.trial import (
     Flights,
     MBRLRun,
+    RobotPool,
     TrialResult,
     fly,
     fly_trial,
+    merge_trials,
+    robot_shards,
     run_mbrl,
     run_trial,
     train_models,
@@ -89,8 +95,8 @@ from ionocraft.seeding import torch_generator as torch_generator
 __all__ = [
     "CONDITIONS", "DEFAULT_CANDIDATES", "PLANNER_NAMES", "REFERENCES", "ConstantController",
     "Controller", "Flights", "MBRLConfig", "MBRLRun", "OpenLoopController", "PlannerConfig",
-    "PlannerController", "RandomController", "SubsetController", "TrialResult",
+    "PlannerController", "RandomController", "RobotPool", "SubsetController", "TrialResult",
     "build_robots", "fly", "fly_trial", "initial_state_batch", "level_reward",
-    "make_planner", "paper_config", "primitive_set", "reference_controller", "run_mbrl",
-    "run_reference", "run_trial", "summarize", "train_models",
+    "make_planner", "merge_trials", "paper_config", "primitive_set", "reference_controller",
+    "robot_shards", "run_mbrl", "run_reference", "run_trial", "summarize", "train_models",
 ]

@@ -215,8 +215,80 @@ class MBRLRun:
     dynamics: LearnedDynamics | None = None
 
 
+def robot_shards(n_robots: int, workers: int) -> list[list[int]]:
+    """The run's robots split into ``min(workers, n_robots)`` contiguous groups of nearly
+    equal size (robot order kept), one per worker process."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"robot workers must be a positive integer, got {workers!r}")
+    return [part.tolist() for part in np.array_split(np.arange(n_robots), min(workers,
+                                                                               n_robots))]
+
+
+def merge_trials(parts: Sequence[TrialResult]) -> TrialResult:
+    """One trial's results from disjoint robot groups (in robot order) as one result:
+    records and flights concatenated, the models joined (:meth:`LearnedDynamics.concat`),
+    train_s the slowest group's."""
+    dyn = [p.dynamics for p in parts]
+    return TrialResult(parts[0].trial, [r for p in parts for r in p.records],
+                       Flights.concat([p.flights for p in parts]),
+                       None if any(d is None for d in dyn) else LearnedDynamics.concat(
+                           [d for d in dyn if d is not None]),
+                       max(p.train_s for p in parts))
+
+
+class RobotPool:
+    """``workers`` processes (spawned once, each with its share of the thread budget) that
+    run the trials of disjoint robot groups side by side (:meth:`run_trial`).
+
+    A robot's trial depends only on its own data and seeded streams, so the merged result is
+    the one-process result (the flights to the bit in our checks; see the tests). The
+    processes stop at :meth:`close` (or at the end of a ``with`` block), and at once on an
+    error or Ctrl-C.
+    """
+
+    def __init__(self, workers: int, threads: int | None = None) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        from ionocraft.runtime.executor import init_worker
+        from ionocraft.runtime.threads import share
+
+        self.workers = int(workers)
+        self.threads = share(self.workers, threads)
+        self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                         mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=init_worker, initargs=(self.threads,))
+
+    def run_trial(self, config: MBRLConfig, trial: int, data: Sequence[Transitions]
+                  ) -> TrialResult:
+        """:func:`run_trial` for all robots, one robot group per process, merged."""
+        shards = robot_shards(config.n_robots, self.workers)
+        futures = [self._pool.submit(run_trial, config, trial, [data[j] for j in ids], ids)
+                   for ids in shards]
+        try:
+            return merge_trials([f.result() for f in futures])
+        except BaseException:
+            self.terminate()
+            raise
+
+    def terminate(self) -> None:
+        """Stop the processes now (the run resumes from its last finished trial)."""
+        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
+
+    def __enter__(self) -> RobotPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], None] | None
-             = None, start: MBRLRun | None = None) -> MBRLRun:
+             = None, start: MBRLRun | None = None, workers: int = 1) -> MBRLRun:
     """Trial 0 (random) then ``n_trials`` MPC trials, retraining after every trial.
 
     Args:
@@ -224,19 +296,33 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
         on_trial: called after each trial (write files, show progress).
         start: a partial run to continue (its flights give the data; trials already in it are
             not re-run).
+        workers: processes that share each trial's robots (:class:`RobotPool`; default 1:
+            all robots in this process, one batch). An execution choice, not part of the
+            experiment: the records are the same. The processes are spawned, so a script
+            that calls this with ``workers > 1`` needs the usual ``if __name__ ==
+            "__main__":`` guard.
     """
+    robot_shards(config.n_robots, workers)  # the value's check, before anything runs
     run = start if start is not None else MBRLRun(config)
     if not run.data:
         run.data = [Transitions.empty() for _ in range(config.n_robots)]
     done = len(run.flights)
-    for trial in range(done, config.n_trials + 1):
-        res = run_trial(config, trial, run.data)
-        run.records.extend(res.records)
-        run.flights.append(res.flights)
-        drop = config.train.drop_final_transition
-        run.data = [Transitions.concat([run.data[j], res.flights.transitions(j, drop)])
-                    for j in range(config.n_robots)]
-        run.dynamics = res.dynamics
-        if on_trial is not None:
-            on_trial(res, run)
+    if done > config.n_trials:
+        return run
+    pool = RobotPool(workers) if workers > 1 and config.n_robots > 1 else None
+    try:
+        for trial in range(done, config.n_trials + 1):
+            res = (run_trial(config, trial, run.data) if pool is None
+                   else pool.run_trial(config, trial, run.data))
+            run.records.extend(res.records)
+            run.flights.append(res.flights)
+            drop = config.train.drop_final_transition
+            run.data = [Transitions.concat([run.data[j], res.flights.transitions(j, drop)])
+                        for j in range(config.n_robots)]
+            run.dynamics = res.dynamics
+            if on_trial is not None:
+                on_trial(res, run)
+    finally:
+        if pool is not None:
+            pool.close()
     return run

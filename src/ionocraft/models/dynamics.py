@@ -164,6 +164,53 @@ class LearnedDynamics:
         its weights and activations stay in cache (measured, 25 robots, N = 500, H = 5,
         published profile, 1 thread: 1.24x)."""
 
+    def __getstate__(self) -> dict[str, Any]:
+        """For pickling (a model sent back from a worker process): without the planning
+        caches, which are rebuilt on first use (the compiled kinematics is not picklable)."""
+        state = dict(self.__dict__)
+        state.update(_params={}, _buffers={}, _last_t=None, _rhs=None)
+        return state
+
+    @classmethod
+    def concat(cls, parts: Sequence[LearnedDynamics]) -> LearnedDynamics:
+        """One model of all the robots of ``parts``, in order (robot j of part k follows
+        part k-1's robots): their members' weights and normaliser rows stacked. The parts
+        must agree on everything but their robots (architecture, state and target indices,
+        ensemble size, propagation, angles, time step, device and dtype), as those trained
+        for disjoint robot subsets of one run do; else ``ValueError``."""
+        if not parts:
+            raise ValueError("concat needs at least one model")
+        first = parts[0]
+
+        def describe(d: LearnedDynamics) -> tuple[Any, ...]:
+            return (d.net.spec, d.n_ensemble, d.state_index.tolist(), d.target_index.tolist(),
+                    d.state_dim, d.propagation, d.sample, d.angles, d.control_dt_s,
+                    d.device, d.dtype, d.generators is None)
+
+        if any(describe(p) != describe(first) for p in parts[1:]):
+            raise ValueError("concat: the models differ in more than their robots")
+        net = EnsembleMLP(first.net.spec, sum(p.net.n_members for p in parts))
+        with torch.no_grad():
+            for mine, *theirs in zip(net.parameters(), *(p.net.parameters() for p in parts),
+                                     strict=True):
+                mine.copy_(torch.cat([t.detach().cpu() for t in theirs]))
+
+        def stack(name: str) -> Normalizer:
+            norms = [getattr(p, name) for p in parts]
+            return Normalizer(torch.cat([n.mean for n in norms]),
+                              torch.cat([n.std for n in norms]))
+
+        gens = None if first.generators is None else [g for p in parts
+                                                      for g in (p.generators or [])]
+        out = cls(net.to(first.device), stack("input_norm"), stack("target_norm"),
+                  first.state_index.tolist(), sum(p.n_robots for p in parts),
+                  first.n_ensemble, propagation=first.propagation, sample=first.sample,
+                  generators=gens, device=first.device, dtype=first.dtype,
+                  angles=first.angles, control_dt_s=first.control_dt_s,
+                  target_index=first.target_index.tolist(), n_states=first.state_dim)
+        out.member_loop = first.member_loop
+        return out
+
     # ------------------------------------------------------------------ helpers
     def members(self, index: torch.Tensor) -> torch.Tensor:
         """Member indices (len(index) * E,) of the robots in ``index``, robot-major."""

@@ -101,9 +101,10 @@ class LocalExecutor:
         pass
 
 
-def _init_worker(threads: int) -> None:
-    """A pool worker's start: its share of threads, set before torch or Numba load (the
-    parent logs each unit's completion and timing)."""
+def init_worker(threads: int) -> None:
+    """A pool worker's start (units here, robot groups in
+    :class:`~ionocraft.mbrl.trial.RobotPool`): its share of threads, set before torch or
+    Numba load."""
     import os
 
     from ionocraft.runtime import threads as policy
@@ -148,7 +149,7 @@ class ProcessExecutor:
         self._pool = ProcessPoolExecutor(
             max_workers=min(self.workers, len(ordered)),
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_worker, initargs=(self.threads,), max_tasks_per_child=1)
+            initializer=init_worker, initargs=(self.threads,), max_tasks_per_child=1)
         pending = {self._pool.submit(timed_run_unit, unit, workdir, self.name): unit
                    for unit, workdir in ordered}
         try:

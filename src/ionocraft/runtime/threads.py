@@ -30,6 +30,9 @@ import sys
 from pathlib import Path
 
 ENV_OVERRIDE = "IONOCRAFT_THREADS"
+ROBOT_WORKERS_ENV = "IONOCRAFT_ROBOT_WORKERS"
+"""Processes that share each MBRL trial's robots inside one unit of ``ionocraft reproduce``
+(``--robot-workers``); read by the unit wherever it runs, like ``IONOCRAFT_THREADS``."""
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
                "NUMBA_NUM_THREADS")
 
@@ -121,6 +124,24 @@ def share(workers: int, threads: int | None = None) -> int:
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     return max(1, requested_threads(threads) // int(workers))
+
+
+def robot_workers(workers: int | None = None) -> int:
+    """``workers`` if given, else ``IONOCRAFT_ROBOT_WORKERS``, else 1 (a positive integer;
+    anything else is a ``ValueError`` naming where it came from)."""
+    where = "--robot-workers"
+    if workers is None:
+        env = os.environ.get(ROBOT_WORKERS_ENV, "").strip()
+        if not env:
+            return 1
+        where = ROBOT_WORKERS_ENV
+        try:
+            workers = int(env)
+        except ValueError:
+            raise ValueError(f"{where} must be a positive integer, got {env!r}") from None
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"{where} must be a positive integer, got {workers!r}")
+    return int(workers)
 
 
 def worker_env(threads: int) -> dict[str, str]:
