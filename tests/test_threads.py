@@ -105,3 +105,13 @@ def test_robot_workers_from_flag_or_environment(monkeypatch):
     for bad in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match="--robot-workers must be a positive integer"):
             threads.robot_workers(bad)
+
+
+def test_robot_workers_benchmark_times_both_and_checks_the_flights():
+    from ionocraft.bench.robots import bench_robot_workers
+
+    res = bench_robot_workers(workers=2, steps=5, robots=3)
+    assert res["identical"] is True  # a robot's trial does not depend on its process
+    assert res["one_process_s"] > 0 and res["workers_s"] > 0
+    assert res["speedup"] == res["one_process_s"] / res["workers_s"]
+    assert res["threads_per_worker"] >= 1 and res["robots"] == 3

@@ -5,7 +5,9 @@ step, GFLOP/s, fraction of the GEMM peak), ``mppi`` (ours vs pytorch_mppi), ``tr
 (model training samples/s), ``e2e`` (reproduce --quick wall time, full-run estimate),
 ``contention`` (planning step and simulator quiet, then beside ``--busy N`` busy processes the
 benchmark starts itself, as slowdown ratios, under ionocraft's thread policy and under
-spinning OpenMP threads), or ``all`` (default; everything but e2e and contention).
+spinning OpenMP threads), ``robots`` (one paper-size MBRL trial in one process against the
+same trial shared by ``--workers N`` processes, ``--robot-workers``), or ``all`` (default;
+everything but e2e, contention and robots).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import argparse
 import json
 from typing import Any
 
-WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention")
+WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention", "robots")
 
 
 NAME = "bench"
@@ -36,6 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--e2e", action="store_true", help="with 'all': also run reproduce --quick")
     p.add_argument("--busy", type=int, action="append", default=None, metavar="N",
                    help="contention: busy co-running processes (repeatable; default 1)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="robots: processes sharing the trial's robots (default 2)")
+    p.add_argument("--steps", type=int, default=150, metavar="T",
+                   help="robots: control steps of the timed trial (default 150)")
     p.set_defaults(func=run)
 
 
@@ -71,6 +77,10 @@ def collect(args: argparse.Namespace) -> dict[str, Any]:
         from ionocraft.bench.contention import bench_contention
 
         res["contention"] = bench_contention(tuple(args.busy or [1]))
+    if w == "robots":
+        from ionocraft.bench.robots import bench_robot_workers
+
+        res["robots"] = bench_robot_workers(args.workers, args.steps)
     if w == "e2e" or (w == "all" and args.e2e):
         from ionocraft.bench.e2e import bench_e2e
 
@@ -146,5 +156,13 @@ def run(args: argparse.Namespace) -> int:
                           f"{row[f'busy{n}_ms']:.1f} ms", f"{row['quiet_ms']:.1f} ms quiet",
                           f"{row[f'busy{n}_ratio']:.2f}x slower",
                           f"<= {c['target_ratio']}x" if row["policy"] == "ionocraft" else "")
+    if "robots" in res:
+        r = res["robots"]
+        t.add_row(f"MBRL trial, {r['robots']} robots x {r['steps']} steps, {r['workers']} "
+                  f"robot workers ({r['threads_per_worker']} thread(s) each)",
+                  f"{r['workers_s']:.1f} s", f"{r['one_process_s']:.1f} s (one process, "
+                  f"{r['threads']} thread(s))",
+                  f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}",
+                  "")
     Console(width=140).print(t)
     return 0
