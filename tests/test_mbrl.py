@@ -90,11 +90,14 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
     """Two processes sharing each trial's robots (reproduce / mbrl --robot-workers): the
     same records, flights and model as one process, and run_info.json says how it ran. The
     grey box: its model, used for planning, must travel back from the workers too."""
-    cfg = tiny(condition="variation", n_robots=3, n_trials=2, refly_jump_deg=5.0,
-               model=ModelConfig(hidden=16, layers=2, angles="kinematic"))
+    cfg = tiny(condition="variation", n_robots=3, n_trials=2, refly_jump_deg=2.5,
+               refly_attempts=2, model=ModelConfig(hidden=16, layers=2, angles="kinematic"))
     one = run_experiment(cfg, tmp_path / "one", references=[])
     two = run_experiment(cfg, tmp_path / "two", references=[], robot_workers=2)
-    assert strip(read_csv(two / "trials.csv")) == strip(read_csv(one / "trials.csv"))
+    rows = read_csv(two / "trials.csv")
+    assert strip(rows) == strip(read_csv(one / "trials.csv"))
+    reflown = {int(r["reflown"]) for r in rows if r["trial"] > 0}
+    assert 0 in reflown and len(reflown) > 1  # the re-fly rule fired for some robots only
     for t in range(3):
         a, b = load_flights(one / "flights" / f"trial_{t}.npz"), load_flights(
             two / "flights" / f"trial_{t}.npz")
@@ -106,7 +109,9 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
     assert m2.n_robots == 3
     for p1, p2 in zip(m1.net.parameters(), m2.net.parameters(), strict=True):
         assert torch.equal(p1, p2)
-    torch.testing.assert_close(m2.input_norm.mean, m1.input_norm.mean, rtol=0, atol=0)
+    for name in ("input_norm", "target_norm"):
+        for stat in ("mean", "std"):
+            assert torch.equal(getattr(getattr(m2, name), stat), getattr(getattr(m1, name), stat))
     assert json.loads((two / "run_info.json").read_text())["robot_workers"] == 2
     with pytest.raises(ValueError, match="robot workers must be a positive integer"):
         run_experiment(cfg, tmp_path / "bad", references=[], robot_workers=0)
@@ -430,3 +435,25 @@ def test_reproduce_units_share_robots_as_the_environment_says(tmp_path, monkeypa
     monkeypatch.delenv(ROBOT_WORKERS_ENV)
     one = mbrl_unit(cfg, [], None, tmp_path / "one")
     assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
+
+
+def test_a_failing_robot_group_stops_the_pool_and_names_the_error():
+    """A group that fails (here: trial 1 with no data to train on) raises its own error in
+    the parent, and no worker process is left behind; more workers than robots start one
+    process per robot."""
+    import multiprocessing
+    import time
+
+    from ionocraft.mbrl.trial import RobotPool
+
+    cfg = tiny(n_robots=2, n_trials=1)
+    pool = RobotPool(2)
+    with pytest.raises(ValueError):
+        pool.run_trial(cfg, 1, [Transitions.empty(), Transitions.empty()])
+    for _ in range(50):
+        if not multiprocessing.active_children():
+            break
+        time.sleep(0.1)
+    assert not multiprocessing.active_children()
+    run = run_mbrl(cfg, workers=8)
+    assert sorted({r["robot"] for r in run.records}) == [0, 1]

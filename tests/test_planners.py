@@ -224,5 +224,22 @@ def test_joined_models_predict_what_each_part_predicts():
                               ModelConfig(hidden=8, layers=2), TrainConfig(epochs=1), [0])
     with pytest.raises(ValueError, match="differ in more than their robots"):
         LearnedDynamics.concat([a, other])
+    assert not any(p.requires_grad for p in both.net.parameters())  # like a trained net
+    # ensembles: robot r's E members stay together (member r * E + e)
+    def ens(r, seed):
+        g = np.random.default_rng(seed)
+        data = []
+        for _ in range(r):
+            xs = g.normal(scale=0.05, size=(40, 12))
+            data.append(Transitions(xs, g.uniform(0, 7.5e-4, (40, 4)), xs * 1.01))
+        dyn, _ = train_dynamics(data, ModelConfig(hidden=8, layers=2, ensemble=2),
+                                TrainConfig(epochs=1), list(range(r)))
+        return dyn
+    e1, e2 = ens(1, 3), ens(2, 4)
+    joined = LearnedDynamics.concat([e1, e2])
+    assert joined.n_robots == 3 and joined.n_ensemble == 2
+    x3, u3 = x[:3], u[:3]
+    torch.testing.assert_close(joined.predict(x3, u3), torch.cat(
+        [e1.predict(x3[:1], u3[:1]), e2.predict(x3[1:], u3[1:])]), rtol=1e-6, atol=1e-7)
     with pytest.raises(ValueError, match="at least one"):
         LearnedDynamics.concat([])

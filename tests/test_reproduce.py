@@ -237,3 +237,8 @@ def test_bad_robot_workers_fail_before_anything_is_written(tmp_path, monkeypatch
     with pytest.raises(ValueError, match="IONOCRAFT_ROBOT_WORKERS must be a positive"):
         reproduce(tmp_path / "b", quick=True, show_progress=False)
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    monkeypatch.delenv(ROBOT_WORKERS_ENV)
+    with pytest.raises(ValueError, match="matches no unit"):  # fails after setting it
+        reproduce(tmp_path / "c", quick=True, robot_workers=2, only=["nothing"],
+                  show_progress=False)
+    assert ROBOT_WORKERS_ENV not in os.environ  # the call leaves the process as it was

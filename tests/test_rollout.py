@@ -176,13 +176,15 @@ def test_block_noise_is_independent_of_other_blocks():
 def test_rollouts_join_in_order_and_refuse_different_lengths():
     from ionocraft.rollout import Rollout
 
-    def part(r, t, plan_ms, fill):
+    def part(r, t, plan_ms, fill, flown=None):
         return Rollout(np.full((r, t + 1, 12), fill), np.full((r, t, 4), fill),
-                       np.zeros((r, t), dtype=np.int64), np.full(r, t), np.zeros(r, np.int64),
-                       0.01, t, plan_ms)
+                       np.zeros((r, t), dtype=np.int64), np.full(r, t if flown is None
+                                                                 else flown),
+                       np.zeros(r, np.int64), 0.01, t, plan_ms)
 
-    both = Rollout.concat([part(2, 5, 1.0, 0.0), part(1, 5, 4.0, 1.0)])
-    assert both.n_robots == 3 and both.plan_ms == pytest.approx(2.0)  # robot-weighted
+    both = Rollout.concat([part(2, 5, 1.0, 0.0), part(1, 5, 4.0, 1.0, flown=2)])
+    # plan_ms is per robot-step: (10 x 1.0 + 2 x 4.0) / 12
+    assert both.n_robots == 3 and both.plan_ms == pytest.approx(1.5)
     assert both.states[2].min() == 1.0 and both.states[:2].max() == 0.0
     with pytest.raises(ValueError, match="differ in max_steps"):
         Rollout.concat([part(1, 5, 1.0, 0.0), part(1, 6, 1.0, 0.0)])

@@ -228,7 +228,7 @@ class Rollout:
     @classmethod
     def concat(cls, parts: Sequence[Rollout]) -> Rollout:
         """The flights of all ``parts``, in order (same max_steps and time step); plan_ms is
-        their robot-weighted mean."""
+        their mean weighted by robot-steps flown."""
         if not parts:
             raise ValueError("concat needs at least one Rollout")
         first = parts[0]
@@ -239,7 +239,7 @@ class Rollout:
         def cat(name: str) -> NDArray[Any]:
             return np.concatenate([getattr(p, name) for p in parts])
 
-        n = np.array([p.n_robots for p in parts], dtype=float)
+        n = np.array([p.steps.sum() for p in parts], dtype=float)  # per robot-step
         plan = np.array([p.plan_ms for p in parts], dtype=float)
         ok = np.isfinite(plan)
         plan_ms = float(np.sum(plan[ok] * n[ok]) / np.sum(n[ok])) if ok.any() else float("nan")

@@ -33,8 +33,10 @@ def bench_robot_workers(workers: int = 2, steps: int = 150, seed: int = 7, robot
     cfg = MBRLConfig.from_dict(d)
     first = run_trial(cfg, 0, [])
     data = [first.flights.transitions(j) for j in range(cfg.n_robots)]
-    with RobotPool(workers) as pool:
-        pool.run_trial(cfg, 0, data)  # warm: spawn, imports, kernel cache
+    t0 = time.perf_counter()
+    with RobotPool(min(int(workers), cfg.n_robots)) as pool:
+        pool.run_trial(cfg, 0, data)  # start: spawn, imports, kernel cache (once per run)
+        start_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         shared = pool.run_trial(cfg, 1, data)
         pool_s = time.perf_counter() - t0
@@ -46,5 +48,6 @@ def bench_robot_workers(workers: int = 2, steps: int = 150, seed: int = 7, robot
             "threads": requested_threads(), "threads_per_worker": threads_each,
             "median_steps_flown": float(np.median(one.flights.steps)),
             "one_process_s": one_s, "workers_s": pool_s, "speedup": one_s / pool_s,
+            "pool_start_s": start_s,
             "identical": bool(np.array_equal(one.flights.states, shared.flights.states,
                                              equal_nan=True))}

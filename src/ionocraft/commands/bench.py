@@ -164,5 +164,7 @@ def run(args: argparse.Namespace) -> int:
                   f"{r['threads']} thread(s))",
                   f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}",
                   "")
+        t.add_row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
+                  "", "")
     Console(width=140).print(t)
     return 0

@@ -424,13 +424,29 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
     undamaged), the quick/full size of the folder and the MBRL units' device and memory
     have been checked.
     """
-    from ionocraft.mbrl import MBRLConfig
-    from ionocraft.report.reproduction import write_report
     from ionocraft.runtime import threads
 
-    if robot_workers is not None:
-        os.environ[threads.ROBOT_WORKERS_ENV] = str(threads.robot_workers(robot_workers))
-    threads.robot_workers()  # a bad IONOCRAFT_ROBOT_WORKERS fails before anything runs
+    n = threads.robot_workers(robot_workers)  # a bad value fails before anything runs
+    before = os.environ.get(threads.ROBOT_WORKERS_ENV)
+    os.environ[threads.ROBOT_WORKERS_ENV] = str(n)  # read by the units, also in pools
+    try:
+        return _reproduce(out, quick=quick, beyond=beyond, config=config, executor=executor,
+                          address=address, show_progress=show_progress, only=only,
+                          memory_limit_gb=memory_limit_gb, workers=workers, robot_workers=n)
+    finally:
+        if before is None:
+            os.environ.pop(threads.ROBOT_WORKERS_ENV, None)
+        else:
+            os.environ[threads.ROBOT_WORKERS_ENV] = before
+
+
+def _reproduce(out: str | Path, *, quick: bool, beyond: bool, config: str | Path | None,
+               executor: str, address: str | None, show_progress: bool,
+               only: list[str] | None, memory_limit_gb: float | None, workers: int | None,
+               robot_workers: int) -> Path:
+    from ionocraft.mbrl import MBRLConfig
+    from ionocraft.report.reproduction import write_report
+
     out = check_output_dir(out, "--out", create=False)
     cfg = load_config(quick, config, beyond=beyond)
     units = build_units(cfg)
@@ -483,7 +499,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
     log.info("units complete in %.1f s", wall)
     store.put_run_timing({"started": started, "wall_s": wall, "executor": executor,
                           "workers": getattr(ex, "workers", 1),
-                          "robot_workers": threads.robot_workers(),
+                          "robot_workers": robot_workers,
                           "units_run": len([u for u in units if u.key not in stored]),
                           "peak_rss_mib": peak_rss_mib()})
     merged = {**stored, **results}

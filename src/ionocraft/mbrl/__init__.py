@@ -18,8 +18,8 @@ from state carried between trials, so
   generators everywhere, and batched training/planning equal per-robot training/planning), so
   units of work ``robot x condition x seed`` can run anywhere (e.g. on Ray) and be merged.
   :class:`RobotPool` does this inside one run: ``run_mbrl(config, workers=N)`` (CLI
-  ``--robot-workers N``) trains and flies each trial's robots as N groups in N processes
-  and joins them (:func:`merge_trials`), with the one-process records and flights.
+  ``--robot-workers N``) trains and flies each trial's robots as min(N, R) groups, one
+  process each, and joins them (:func:`merge_trials`), with the one-process records and flights.
 
 Conditions: ``nominal`` (symmetric nominal inertia, start at rest), ``variation`` (I_xx, I_yy
 each x U(0.85, 1.15) per robot, kept for all its trials; initial roll/pitch U(+-a) each

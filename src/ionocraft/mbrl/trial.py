@@ -236,36 +236,59 @@ def merge_trials(parts: Sequence[TrialResult]) -> TrialResult:
                        max(p.train_s for p in parts))
 
 
+def _init_robot_worker(threads: int) -> None:
+    """A robot worker's start: its threads (:func:`~ionocraft.runtime.executor.init_worker`),
+    and Ctrl-C left to the parent, which stops the workers itself (one line, no traceback
+    per worker)."""
+    import signal
+
+    from ionocraft.runtime.executor import init_worker
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    init_worker(threads)
+
+
 class RobotPool:
     """``workers`` processes (spawned once, each with its share of the thread budget) that
     run the trials of disjoint robot groups side by side (:meth:`run_trial`).
 
     A robot's trial depends only on its own data and seeded streams, so the merged result is
-    the one-process result (the flights to the bit in our checks; see the tests). The
-    processes stop at :meth:`close` (or at the end of a ``with`` block), and at once on an
-    error or Ctrl-C.
+    the one-process result (the flights to the bit in our checks, also at the paper's size
+    with 2 threads in one process against 1 in each worker: ``ionocraft bench robots``; see
+    the tests). The processes stop at :meth:`close` (or at the end of a ``with`` block), and
+    at once when a group fails or on Ctrl-C. Fewer threads than workers is allowed (each
+    gets one) but then the workers share cores, with a warning.
     """
 
     def __init__(self, workers: int, threads: int | None = None) -> None:
+        import logging
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        from ionocraft.runtime.executor import init_worker
-        from ionocraft.runtime.threads import share
+        from ionocraft.runtime.threads import requested_threads, share
 
         self.workers = int(workers)
         self.threads = share(self.workers, threads)
+        budget = requested_threads(threads)
+        if budget < self.workers:
+            logging.getLogger(__name__).warning(
+                "%d robot workers on a budget of %d thread(s): they will share cores",
+                self.workers, budget)
         self._pool = ProcessPoolExecutor(max_workers=self.workers,
                                          mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=init_worker, initargs=(self.threads,))
+                                         initializer=_init_robot_worker,
+                                         initargs=(self.threads,))
 
     def run_trial(self, config: MBRLConfig, trial: int, data: Sequence[Transitions]
                   ) -> TrialResult:
         """:func:`run_trial` for all robots, one robot group per process, merged."""
+        from concurrent.futures import FIRST_EXCEPTION, wait
+
         shards = robot_shards(config.n_robots, self.workers)
-        futures = [self._pool.submit(run_trial, config, trial, [data[j] for j in ids], ids)
-                   for ids in shards]
         try:
+            futures = [self._pool.submit(run_trial, config, trial, [data[j] for j in ids],
+                                         ids) for ids in shards]
+            wait(futures, return_when=FIRST_EXCEPTION)  # a failed group stops the trial now
             return merge_trials([f.result() for f in futures])
         except BaseException:
             self.terminate()
@@ -297,19 +320,23 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
         start: a partial run to continue (its flights give the data; trials already in it are
             not re-run).
         workers: processes that share each trial's robots (:class:`RobotPool`; default 1:
-            all robots in this process, one batch). An execution choice, not part of the
-            experiment: the records are the same. The processes are spawned, so a script
+            all robots in this process, one batch); min(workers, n_robots) processes start,
+            CPU only. An execution choice, not part of the experiment: the records are the
+            same. The processes are spawned, so a script
             that calls this with ``workers > 1`` needs the usual ``if __name__ ==
             "__main__":`` guard.
     """
-    robot_shards(config.n_robots, workers)  # the value's check, before anything runs
+    n_groups = len(robot_shards(config.n_robots, workers))  # checked before anything runs
+    if n_groups > 1 and str(config.device) != "cpu":
+        raise ValueError(f"robot workers run on the CPU; device {config.device!r} takes all "
+                         "robots in one process (workers = 1)")
     run = start if start is not None else MBRLRun(config)
     if not run.data:
         run.data = [Transitions.empty() for _ in range(config.n_robots)]
     done = len(run.flights)
     if done > config.n_trials:
         return run
-    pool = RobotPool(workers) if workers > 1 and config.n_robots > 1 else None
+    pool = RobotPool(n_groups) if n_groups > 1 else None
     try:
         for trial in range(done, config.n_trials + 1):
             res = (run_trial(config, trial, run.data) if pool is None

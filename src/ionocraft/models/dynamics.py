@@ -189,11 +189,14 @@ class LearnedDynamics:
 
         if any(describe(p) != describe(first) for p in parts[1:]):
             raise ValueError("concat: the models differ in more than their robots")
-        net = EnsembleMLP(first.net.spec, sum(p.net.n_members for p in parts))
+        # a throwaway generator: the weights are overwritten, torch's global one is left alone
+        net = EnsembleMLP(first.net.spec, sum(p.net.n_members for p in parts),
+                          torch.Generator())
         with torch.no_grad():
             for mine, *theirs in zip(net.parameters(), *(p.net.parameters() for p in parts),
                                      strict=True):
                 mine.copy_(torch.cat([t.detach().cpu() for t in theirs]))
+        net.eval().requires_grad_(False)  # as train_dynamics returns its nets
 
         def stack(name: str) -> Normalizer:
             norms = [getattr(p, name) for p in parts]

@@ -211,12 +211,16 @@ class RayExecutor:
             else:
                 kwargs["num_cpus"] = num_cpus
             ray.init(**kwargs)
-        from ionocraft.runtime.threads import worker_env
+        import os
+
+        from ionocraft.runtime.threads import ROBOT_WORKERS_ENV, worker_env
 
         threads = max(1, int(cpus_per_unit))
+        env = worker_env(threads)
+        if os.environ.get(ROBOT_WORKERS_ENV):  # --robot-workers reaches remote units too
+            env[ROBOT_WORKERS_ENV] = os.environ[ROBOT_WORKERS_ENV]
         self._remote = ray.remote(num_cpus=cpus_per_unit,
-                                  runtime_env={"env_vars": worker_env(threads)}
-                                  )(timed_run_unit)
+                                  runtime_env={"env_vars": env})(timed_run_unit)
         self.timings: dict[str, UnitTiming] = {}
 
     def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
