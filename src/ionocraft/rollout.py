@@ -236,6 +236,7 @@ class Rollout:
                != (first.max_steps, first.control_dt_s, first.states.shape[1:])
                for p in parts[1:]):
             raise ValueError("concat: the rollouts differ in max_steps, time step or length")
+
         def cat(name: str) -> NDArray[Any]:
             return np.concatenate([getattr(p, name) for p in parts])
 

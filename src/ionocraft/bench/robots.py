@@ -4,8 +4,9 @@ run.
 
 The trial: paper preset, 25 robots (``robots``), nominal, the published model with grey-box
 angles (it flies long enough to plan every step), random shooting N = 500, H = 5, ``steps``
-control steps, trained on each robot's random-action flight of trial 0. The pool is started
-and warmed (spawn, imports, kernel cache) outside the timing. Reports both wall times, their
+control steps, trained on each robot's random-action flight of trial 0. The pool's start
+(spawn, imports, kernel cache, a trial 0 of random actions), which a run pays once, is timed
+apart. Reports both wall times, their
 ratio, and whether the two trials' flights are identical (they should be: a robot's trial
 does not depend on which others share its process). The one-process reference uses the whole
 thread budget (``--threads``), each worker its share: the choice a user makes between the

@@ -296,9 +296,9 @@ class RobotPool:
 
     def terminate(self) -> None:
         """Stop the processes now (the run resumes from its last finished trial)."""
-        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
-            proc.terminate()
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        from ionocraft.runtime.executor import terminate_pool
+
+        terminate_pool(self._pool)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
@@ -322,9 +322,8 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
         workers: processes that share each trial's robots (:class:`RobotPool`; default 1:
             all robots in this process, one batch); min(workers, n_robots) processes start,
             CPU only. An execution choice, not part of the experiment: the records are the
-            same. The processes are spawned, so a script
-            that calls this with ``workers > 1`` needs the usual ``if __name__ ==
-            "__main__":`` guard.
+            same. The processes are spawned, so a script that calls this with
+            ``workers > 1`` needs the usual ``if __name__ == "__main__":`` guard.
     """
     n_groups = len(robot_shards(config.n_robots, workers))  # checked before anything runs
     if n_groups > 1 and str(config.device) != "cpu":

@@ -113,6 +113,14 @@ def init_worker(threads: int) -> None:
     policy.apply(threads, force=True)
 
 
+def terminate_pool(pool: Any) -> None:
+    """Stop a ``ProcessPoolExecutor``'s processes now and cancel what is queued (an error or
+    Ctrl-C; the work resumes from its checkpoints)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
 class ProcessExecutor:
     """Runs units in ``workers`` local processes at once, each with ``threads`` threads
     (default :func:`~ionocraft.runtime.threads.share` of the budget), the costliest units
@@ -167,11 +175,8 @@ class ProcessExecutor:
     def _terminate(self) -> None:
         """Stop the workers now (an error or Ctrl-C): units resume from their checkpoints."""
         pool, self._pool = self._pool, None
-        if pool is None:
-            return
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        if pool is not None:
+            terminate_pool(pool)
 
     def close(self) -> None:
         pool, self._pool = self._pool, None

@@ -72,21 +72,28 @@ def available_cpus() -> int:
     return max(1, n)
 
 
+def _setting(value: int | None, env_var: str, name: str) -> int | None:
+    """A positive-integer setting: ``value`` if given, else the environment variable
+    ``env_var``, else None; anything else is a ``ValueError`` naming where it came from
+    (``name`` for ``value``)."""
+    if value is None:
+        env = os.environ.get(env_var, "").strip()
+        if not env:
+            return None
+        try:
+            value = int(env)
+        except ValueError:
+            raise ValueError(f"{env_var} must be a positive integer, got {env!r}") from None
+        name = env_var
+    if isinstance(value, bool) or int(value) != value or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 def requested_threads(threads: int | None = None) -> int:
     """``threads`` if given, else ``IONOCRAFT_THREADS``, else :func:`available_cpus`."""
-    if threads is None:
-        env = os.environ.get(ENV_OVERRIDE, "").strip()
-        if env:
-            try:
-                threads = int(env)
-            except ValueError:
-                raise ValueError(f"{ENV_OVERRIDE} must be a positive integer, got {env!r}"
-                                 ) from None
-    if threads is None:
-        return available_cpus()
-    if isinstance(threads, bool) or int(threads) != threads or threads < 1:
-        raise ValueError(f"threads must be a positive integer, got {threads!r}")
-    return int(threads)
+    n = _setting(threads, ENV_OVERRIDE, "threads")
+    return available_cpus() if n is None else n
 
 
 def apply(threads: int | None = None, *, force: bool = False) -> int:
@@ -129,19 +136,8 @@ def share(workers: int, threads: int | None = None) -> int:
 def robot_workers(workers: int | None = None) -> int:
     """``workers`` if given, else ``IONOCRAFT_ROBOT_WORKERS``, else 1 (a positive integer;
     anything else is a ``ValueError`` naming where it came from)."""
-    where = "--robot-workers"
-    if workers is None:
-        env = os.environ.get(ROBOT_WORKERS_ENV, "").strip()
-        if not env:
-            return 1
-        where = ROBOT_WORKERS_ENV
-        try:
-            workers = int(env)
-        except ValueError:
-            raise ValueError(f"{where} must be a positive integer, got {env!r}") from None
-    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-        raise ValueError(f"{where} must be a positive integer, got {workers!r}")
-    return int(workers)
+    n = _setting(workers, ROBOT_WORKERS_ENV, "--robot-workers")
+    return 1 if n is None else n
 
 
 def worker_env(threads: int) -> dict[str, str]:
