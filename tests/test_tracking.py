@@ -211,6 +211,16 @@ def test_a_model_without_a_torque_response_flies_the_nominal_gains(pattern, capl
     assert "no positive roll/pitch response to torque for robot(s) [0, 1]" in caplog.text
     np.testing.assert_array_equal(pl.gain_ratio, np.ones((2, 2)))
     assert np.isnan(pl.identified_ratio).all()
+    # a re-flight's new planner over the same model says it once only; a new model again
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="ionocraft"):
+        again = PatternTracking(pl.model, pattern=pattern)
+        again.plan(np.zeros((2, 12)))
+    assert "no positive" not in caplog.text
+    np.testing.assert_array_equal(again.gain_ratio, np.ones((2, 2)))
+    with caplog.at_level("WARNING", logger="ionocraft"):
+        PatternTracking(_Flat(), pattern=pattern).plan(np.zeros((2, 12)))
+    assert "no positive roll/pitch response to torque for robot(s) [0, 1]" in caplog.text
     with pytest.raises(ValueError, match="model must provide"):
         PatternTracking(object(), pattern=pattern)
     ok = PatternTracking(TrueDynamics(PAPER, RobotBatch.nominal(PAPER, 2)), pattern=pattern)

@@ -82,6 +82,7 @@ until then, and again after a reset).
 from __future__ import annotations
 
 import logging
+import weakref
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
@@ -96,6 +97,10 @@ from ionocraft.params import N_ACTIONS, N_STATES, OMEGA_X, OMEGA_Y, OMEGA_Z, PHI
 from ionocraft.rewards import Reward
 
 log = logging.getLogger("ionocraft")
+
+_UNRESPONSIVE: weakref.WeakKeyDictionary[Any, set[int]] = weakref.WeakKeyDictionary()
+"""model -> the robots already reported as showing no torque response: a trial's re-flown
+robots get a new planner over the same model, and the warning is not repeated for them."""
 
 RATIO_BOUNDS = (0.5, 2.0)
 """An identified I_hat / I_nominal outside these bounds is not believed: that robot axis flies
@@ -279,9 +284,15 @@ class PatternTracking:
             ratio = (dt / self.inertia_nominal)[None] / slopes
         ok = np.isfinite(ratio) & (ratio > 0)
         if not ok.all():
-            log.warning("tracking: the model predicts no positive roll/pitch response to "
-                        "torque for robot(s) %s; they fly with the nominal inertia",
-                        _robots(~ok))
+            bad = _robots(~ok)
+            try:
+                seen = _UNRESPONSIVE.setdefault(self.model, set())
+            except TypeError:                      # a model that takes no weak reference
+                seen = set()
+            log.log(logging.DEBUG if seen.issuperset(bad) else logging.WARNING,
+                    "tracking: the model predicts no positive roll/pitch response to "
+                    "torque for robot(s) %s; they fly with the nominal inertia", bad)
+            seen.update(bad)
         self.identified_ratio = np.where(ok, ratio, np.nan)
         lo, hi = RATIO_BOUNDS
         with np.errstate(invalid="ignore"):
