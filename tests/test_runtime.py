@@ -214,3 +214,19 @@ def test_make_executor_checks_its_options():
         make_executor("processes", address="auto")
     with pytest.raises(ValueError, match="workers must be >= 1"):
         make_executor("processes", workers=0)
+
+
+def test_process_executor_counts_robot_workers_against_the_thread_budget(monkeypatch):
+    """Units that each start N robot processes: budget // N units at once, N threads each,
+    so that units x robot workers do not outnumber the cores."""
+    from ionocraft.runtime.executor import ProcessExecutor
+
+    monkeypatch.setenv("IONOCRAFT_THREADS", "4")
+    ex = make_executor("processes", robot_workers=2)
+    assert isinstance(ex, ProcessExecutor) and (ex.workers, ex.threads) == (2, 2)
+    ex = make_executor("processes", robot_workers=8)   # more robot workers than cores
+    assert (ex.workers, ex.threads) == (1, 4)
+    ex = make_executor("processes")
+    assert (ex.workers, ex.threads) == (4, 1)
+    with pytest.raises(ValueError, match="robot_workers must be >= 1"):
+        ProcessExecutor(robot_workers=0)

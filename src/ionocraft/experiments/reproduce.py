@@ -478,7 +478,7 @@ def _reproduce(out: str | Path, *, quick: bool, beyond: bool, config: str | Path
                     raise ConfigError(f"unit {u.key}: {exc}") from None
     known = {u.key for u in every}
     foreign = [k for k in store.keys() if k not in known]
-    ex = make_executor(executor, address, workers)
+    ex = make_executor(executor, address, workers, robot_workers)
     try:
         setup_logging(out)
         if foreign:

@@ -128,17 +128,24 @@ class ProcessExecutor:
     is its own). Results are the same as in-process: a unit depends only on its arguments.
 
     Args:
-        workers: processes at once (default: the thread budget, one thread each).
+        workers: processes at once (default: the thread budget divided by
+            ``robot_workers``, at least 1).
         threads: threads per process (default: budget // workers, at least 1).
+        robot_workers: processes each MBRL unit starts for its robots (``--robot-workers``);
+            they count against the budget, so by default workers x robot_workers <= budget.
     """
 
     name = "processes"
 
-    def __init__(self, workers: int | None = None, threads: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, threads: int | None = None,
+                 robot_workers: int = 1) -> None:
         from ionocraft.runtime.threads import requested_threads, share
 
         budget = requested_threads()
-        self.workers = int(workers) if workers is not None else budget
+        if int(robot_workers) < 1:
+            raise ValueError(f"robot_workers must be >= 1, got {robot_workers}")
+        self.workers = (int(workers) if workers is not None
+                        else max(1, budget // int(robot_workers)))
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.threads = int(threads) if threads is not None else share(self.workers)
@@ -193,6 +200,7 @@ class RayExecutor:
         num_cpus: CPUs for a local instance (default: all).
         cpus_per_unit: CPUs each task reserves; its worker gets that many threads
             (:func:`~ionocraft.runtime.threads.worker_env`), not the node's core count.
+            :func:`make_executor` reserves one per robot worker (``--robot-workers``).
 
     The workdir paths must be on storage the workers share (true for a local instance).
     """
@@ -248,10 +256,12 @@ Executor = LocalExecutor | ProcessExecutor | RayExecutor
 EXECUTORS = ("local", "processes", "ray")
 
 
-def make_executor(name: str, address: str | None = None, workers: int | None = None
-                  ) -> Executor:
+def make_executor(name: str, address: str | None = None, workers: int | None = None,
+                  robot_workers: int = 1) -> Executor:
     """``local`` (this process), ``processes`` (``workers`` local processes, each its share
-    of the threads) or ``ray`` (at ``address``)."""
+    of the threads) or ``ray`` (at ``address``). ``robot_workers``: the processes each MBRL
+    unit starts for its robots; ``processes`` runs budget // robot_workers units at once by
+    default and Ray reserves that many CPUs per unit, so the cores are not oversubscribed."""
     if address and name != "ray":
         raise ValueError("--address only applies to --executor ray")
     if workers is not None and name != "processes":
@@ -259,7 +269,7 @@ def make_executor(name: str, address: str | None = None, workers: int | None = N
     if name == "local":
         return LocalExecutor()
     if name == "processes":
-        return ProcessExecutor(workers)
+        return ProcessExecutor(workers, robot_workers=robot_workers)
     if name == "ray":
-        return RayExecutor(address)
+        return RayExecutor(address, cpus_per_unit=float(robot_workers))
     raise ValueError(f"unknown executor {name!r}; choose from {EXECUTORS}")
