@@ -121,6 +121,7 @@ def build() -> str:
             obj = getattr(mod, attr, None)
             if obj is None:
                 continue
+            obj = inspect.unwrap(obj) if callable(obj) else obj  # lru_cache & co.
             if inspect.isclass(obj) or inspect.isfunction(obj):
                 kind = "class" if inspect.isclass(obj) else "def"
                 parts += [f"### `{attr}`", "", "```python",

@@ -112,7 +112,12 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
     for name in ("input_norm", "target_norm"):
         for stat in ("mean", "std"):
             assert torch.equal(getattr(getattr(m2, name), stat), getattr(getattr(m1, name), stat))
-    assert json.loads((two / "run_info.json").read_text())["robot_workers"] == 2
+    info = json.loads((two / "run_info.json").read_text())
+    assert info["robot_workers"] == 2
+    # each worker's peak memory is kept (a process that imported torch: > 100 MiB)
+    assert len(info["robot_worker_peak_rss_mib"]) == 2
+    assert all(m > 100 for m in info["robot_worker_peak_rss_mib"])
+    assert "robot_worker_peak_rss_mib" not in json.loads((one / "run_info.json").read_text())
     with pytest.raises(ValueError, match="robot workers must be a positive integer"):
         run_experiment(cfg, tmp_path / "bad", references=[], robot_workers=0)
     assert not (tmp_path / "bad").exists()

@@ -230,3 +230,23 @@ def test_process_executor_counts_robot_workers_against_the_thread_budget(monkeyp
     assert (ex.workers, ex.threads) == (4, 1)
     with pytest.raises(ValueError, match="robot_workers must be >= 1"):
         ProcessExecutor(robot_workers=0)
+
+
+def _with_helper(mib, workdir):
+    """A unit that reports a helper process's peak memory (as robot workers do)."""
+    from ionocraft.runtime.executor import note_child_peak
+
+    note_child_peak(mib)
+    return {"ok": True}
+
+
+def test_a_units_peak_memory_counts_its_helper_processes(tmp_path):
+    from ionocraft.runtime.executor import peak_rss_mib, timed_run_unit
+
+    unit = Unit(key="h/0", fn="test_runtime:_with_helper", kwargs={"mib": 5000.0})
+    _, timing = timed_run_unit(unit, str(tmp_path / "h0"), "local")
+    assert 5000.0 + 0.9 * peak_rss_mib() <= timing.peak_rss_mib <= 5000.0 + peak_rss_mib()
+    # the next unit in this process does not inherit it
+    unit = Unit(key="h/1", fn="test_runtime:_with_helper", kwargs={"mib": 0.0})
+    _, timing = timed_run_unit(unit, str(tmp_path / "h1"), "local")
+    assert timing.peak_rss_mib <= peak_rss_mib()

@@ -205,7 +205,9 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
 
     if not ref_records:
         write_csv(layout.references, [])
-    run_mbrl(config, on_trial=on_trial, start=start, workers=robot_workers)
+    run = run_mbrl(config, on_trial=on_trial, start=start, workers=robot_workers)
+    if run.worker_peak_rss_mib:
+        info["robot_worker_peak_rss_mib"] = [round(m, 1) for m in run.worker_peak_rss_mib]
     info["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
     _atomic_write(layout.run_info, json.dumps(info, indent=2))
     return out

@@ -213,6 +213,9 @@ class MBRLRun:
     flights: list[Flights] = field(default_factory=list)
     data: list[Transitions] = field(default_factory=list)
     dynamics: LearnedDynamics | None = None
+    worker_peak_rss_mib: list[float] = field(default_factory=list)
+    """Peak resident memory (MiB) of each robot worker process of the last
+    :func:`run_mbrl` call (empty without robot workers): how it ran, not a result."""
 
 
 def robot_shards(n_robots: int, workers: int) -> list[list[int]]:
@@ -248,6 +251,17 @@ def _init_robot_worker(threads: int) -> None:
     init_worker(threads)
 
 
+def _run_group(config: MBRLConfig, trial: int, data: Sequence[Transitions],
+               robots: list[int]) -> tuple[TrialResult, int, float]:
+    """A robot worker's task: :func:`run_trial` for ``robots``, with this process's id and
+    peak memory (MiB)."""
+    import os
+
+    from ionocraft.runtime.executor import peak_rss_mib
+
+    return run_trial(config, trial, data, robots), os.getpid(), peak_rss_mib()
+
+
 class RobotPool:
     """``workers`` processes (spawned once, each with its share of the thread budget) that
     run the trials of disjoint robot groups side by side (:meth:`run_trial`).
@@ -278,6 +292,12 @@ class RobotPool:
                                          mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_init_robot_worker,
                                          initargs=(self.threads,))
+        self._peaks: dict[int, float] = {}
+
+    @property
+    def peak_rss_mib(self) -> list[float]:
+        """Peak resident memory (MiB) of each worker process that has run a group so far."""
+        return [self._peaks[pid] for pid in sorted(self._peaks)]
 
     def run_trial(self, config: MBRLConfig, trial: int, data: Sequence[Transitions]
                   ) -> TrialResult:
@@ -286,13 +306,16 @@ class RobotPool:
 
         shards = robot_shards(config.n_robots, self.workers)
         try:
-            futures = [self._pool.submit(run_trial, config, trial, [data[j] for j in ids],
+            futures = [self._pool.submit(_run_group, config, trial, [data[j] for j in ids],
                                          ids) for ids in shards]
             wait(futures, return_when=FIRST_EXCEPTION)  # a failed group stops the trial now
-            return merge_trials([f.result() for f in futures])
+            done = [f.result() for f in futures]
         except BaseException:
             self.terminate()
             raise
+        for _, pid, peak in done:
+            self._peaks[pid] = max(peak, self._peaks.get(pid, 0.0))
+        return merge_trials([part for part, _, _ in done])
 
     def terminate(self) -> None:
         """Stop the processes now (the run resumes from its last finished trial)."""
@@ -351,4 +374,8 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
     finally:
         if pool is not None:
             pool.close()
+            run.worker_peak_rss_mib = pool.peak_rss_mib
+            from ionocraft.runtime.executor import note_child_peak
+
+            note_child_peak(sum(run.worker_peak_rss_mib))
     return run

@@ -76,12 +76,26 @@ def run_unit(unit: Unit, workdir: str) -> dict[str, Any]:
         return resolve(unit.fn)(**unit.kwargs, workdir=Path(workdir))
 
 
+_CHILD_PEAKS_MIB: list[float] = []
+"""Peaks of the helper processes (robot workers) of the unit running in this process."""
+
+
+def note_child_peak(mib: float) -> None:
+    """Count a helper process's peak memory (MiB; robot workers) in the unit running in
+    this process (:func:`timed_run_unit`)."""
+    _CHILD_PEAKS_MIB.append(float(mib))
+
+
 def timed_run_unit(unit: Unit, workdir: str, executor: str) -> tuple[dict[str, Any],
                                                                      UnitTiming]:
-    """:func:`run_unit` and its :class:`UnitTiming`."""
+    """:func:`run_unit` and its :class:`UnitTiming`. Its peak memory is this process's
+    plus that of each helper process the unit started (:func:`note_child_peak`): an upper
+    bound of their peak together, which need not have coincided."""
+    _CHILD_PEAKS_MIB.clear()
     t0 = time.perf_counter()
     result = run_unit(unit, workdir)
-    return result, UnitTiming(time.perf_counter() - t0, peak_rss_mib(), executor)
+    return result, UnitTiming(time.perf_counter() - t0,
+                              peak_rss_mib() + sum(_CHILD_PEAKS_MIB), executor)
 
 
 class LocalExecutor:
