@@ -159,3 +159,19 @@ def test_table2_has_one_row_of_panels_per_preset(tmp_path, monkeypatch):
     html = (tmp_path / "report.html").read_text()
     assert "<nav class='toc'>" in html and "data:image/png;base64," in html
     assert "**Contents**" in md.read_text()
+
+
+def test_flight_figures_say_when_the_run_folder_is_absent(tmp_path):
+    """Result files copied without their run folders (the committed units): the figures
+    that read a run's flights say why they are not drawn, naming the unit."""
+    from ionocraft.report.document import Document
+    from ionocraft.report.mbrl_section import _mimic, _response
+
+    doc = Document("t")
+    res = {"mbrl/mimic/attitude/seed0": {}, "mbrl/learning_curve/nominal/seed0": {}}
+    _mimic(doc, res, tmp_path)
+    _response(doc, res, tmp_path)
+    text = doc.to_markdown()
+    for key in res:
+        assert f"Not drawn for {key}: it is drawn from the run's flights" in text
+    assert "Could not draw" not in text

@@ -26,6 +26,17 @@ def run_dir(out: Path, key: str) -> Path:
     return UnitStore(out).work_path(key)
 
 
+def _no_run_folder(doc: Document, key: str, folder: Path) -> bool:
+    """Say so (and return True) where the run folder that a figure reads is absent: the
+    unit's result file holds its records, not its flights (e.g. result files copied alone)."""
+    if folder.is_dir():
+        return False
+    doc.add(Paragraph(f"Not drawn for {key}: it is drawn from the run's flights, and its run "
+                      f"folder ({folder.name} under work/) is not in this folder; the unit's "
+                      "result file holds its records only."))
+    return True
+
+
 def _runs(res: dict[str, dict[str, Any]], name: str) -> list[str]:
     return sorted(k for k in res if k.startswith(f"mbrl/{name}/"))
 
@@ -195,6 +206,8 @@ def _mimic(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         return
     for k in keys:
         d = run_dir(out, k)
+        if _no_run_folder(doc, k, d):
+            continue
         try:
             fig = plot_primitives(d, out / "figures" / f"primitives_{k.split('/')[2]}.png")
         except (FileNotFoundError, IndexError, KeyError) as exc:
@@ -235,6 +248,8 @@ def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         doc.add(Paragraph("*Not run.*"))
         return
     k = keys[0]
+    if _no_run_folder(doc, k, run_dir(out, k)):
+        return
     try:
         fig = plot_euler_response(run_dir(out, k), out / "figures" / "euler_response.png")
     except (FileNotFoundError, IndexError) as exc:
