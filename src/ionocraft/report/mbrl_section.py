@@ -248,10 +248,11 @@ def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         doc.add(Paragraph("*Not run.*"))
         return
     k = keys[0]
-    if _no_run_folder(doc, k, run_dir(out, k)):
+    d = run_dir(out, k)
+    if _no_run_folder(doc, k, d):
         return
     try:
-        fig = plot_euler_response(run_dir(out, k), out / "figures" / "euler_response.png")
+        fig = plot_euler_response(d, out / "figures" / "euler_response.png")
     except (FileNotFoundError, IndexError) as exc:
         doc.add(Paragraph(f"Could not draw: {exc}"))
         return
@@ -260,8 +261,8 @@ def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.plots import plot_attitude_loop
 
     try:
-        trial, robot = pick_flight(run_dir(out, k))
-        fl = load_trial_flights(run_dir(out, k), trial)
+        trial, robot = pick_flight(d)
+        fl = load_trial_flights(d, trial)
         n = int(fl.steps[robot])
         loop = plot_attitude_loop(fl.states[robot, : n + 1],
                                   out / "figures" / "attitude_loop.png",
