@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 BENCH_STAMP := $(VENV)/.bench-stamp
 OUT ?= results
 
-.PHONY: run quick demo test test-slow bench lint clean
+.PHONY: run quick demo test test-cpus test-slow bench lint clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -33,6 +33,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2
+
+# the bit-level claims (tests marked kernel_paths) under every CPU kernel path this host has:
+# ATEN_CPU_CAPABILITY default / avx2 / avx512, 1 and 2 threads, MKL held to AVX2
+test-cpus: $(STAMP)
+	$(BIN)/python tests/cpu_matrix.py
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m slow

@@ -72,27 +72,41 @@ def test_run_is_deterministic_and_complete():
     assert strip(c.records) != strip(a.records)
 
 
+@pytest.mark.kernel_paths
 def test_robot_results_do_not_depend_on_the_batch():
-    """A unit of work over one robot gives that robot's numbers from the full batch."""
-    cfg = tiny(condition="variation")
+    """A unit of work over one robot gives that robot's numbers from the full batch, to the
+    bit (a model 20 wide: its blocks straddle SIMD vectors)."""
+    cfg = tiny(condition="variation", model=ModelConfig(hidden=20, layers=2,
+                                                        activation="flipped_swish"),
+               train=TrainConfig(epochs=2, batch_size=17),
+               planner=PlannerConfig("random", horizon=3, n_candidates=17))
     full0 = run_trial(cfg, 0, [])
     data = [full0.flights.transitions(j) for j in range(2)]
     full1 = run_trial(cfg, 1, data)
     one0 = run_trial(cfg, 0, [], robots=[1])
     one1 = run_trial(cfg, 1, [data[1]], robots=[1])
     np.testing.assert_array_equal(one0.flights.states[0], full0.flights.states[1])
-    np.testing.assert_allclose(one1.flights.states[0], full1.flights.states[1], rtol=1e-9,
-                               atol=1e-12)
-    assert one1.records[0]["robot"] == 1
+    np.testing.assert_array_equal(one1.flights.states[0], full1.flights.states[1])
+    assert strip(one1.records) == strip(full1.records[1:])
 
 
+@pytest.mark.kernel_paths
 def test_robot_workers_give_the_one_process_run(tmp_path):
     """Two processes sharing each trial's robots (reproduce / mbrl --robot-workers): the
     same records, flights and model as one process, and run_info.json says how it ran. The
-    grey box: its model, used for planning, must travel back from the workers too."""
-    cfg = tiny(condition="variation", n_robots=3, n_trials=2, refly_jump_deg=2.5,
-               refly_attempts=2, model=ModelConfig(hidden=16, layers=2, angles="kinematic"))
-    one = run_experiment(cfg, tmp_path / "one", references=[])
+    grey box: its model, used for planning, must travel back from the workers too. The one
+    process runs on two threads, each worker on one; the model is 20 wide, trains on batches
+    of 17 rows and plans 17 candidates, so its blocks straddle SIMD vectors (17 x 20 and
+    17 x 24 floats)."""
+    from ionocraft.runtime.threads import torch_threads
+
+    cfg = tiny(condition="variation", n_robots=3, n_trials=2, refly_jump_deg=1.5,
+               refly_attempts=2, model=ModelConfig(hidden=20, layers=2, angles="kinematic",
+                                                   activation="flipped_swish"),
+               train=TrainConfig(epochs=2, batch_size=17),
+               planner=PlannerConfig("random", horizon=3, n_candidates=17))
+    with torch_threads(2):
+        one = run_experiment(cfg, tmp_path / "one", references=[])
     two = run_experiment(cfg, tmp_path / "two", references=[], robot_workers=2)
     rows = read_csv(two / "trials.csv")
     assert strip(rows) == strip(read_csv(one / "trials.csv"))

@@ -129,6 +129,7 @@ def test_sigkill_then_rerun_resumes_and_matches_uninterrupted(tmp_path):
     assert (cut / "report.html").stat().st_size > 10_000, log.stdout
 
 
+@pytest.mark.kernel_paths
 def test_mbrl_unit_resumes_mid_run_after_sigkill(tmp_path):
     """Killed after trial 1 of an MBRL unit, the rerun continues at trial 2 and ends with
     exactly the numbers of an uninterrupted run."""

@@ -28,7 +28,7 @@ from ionocraft.models import (
 from ionocraft.models.mlp import ACTIVATIONS, GradBuffers
 from ionocraft.models.train import FIT_ENGINES
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = [pytest.mark.usefixtures("one_torch_thread"), pytest.mark.kernel_paths]
 
 
 def _train(engine, spec, sizes, cfg, e=1, seed=0):

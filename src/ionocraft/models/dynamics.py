@@ -51,29 +51,15 @@ PROPAGATIONS = ("mean", "random", "fixed")
 ANGLE_MODES = ("learned", "kinematic")
 
 
-def _fold_signs(params: list[torch.Tensor]) -> list[torch.Tensor]:
-    """Planning weights [W_0, b_0, ..., W_L, b_L] of a flipped-swish network, signs folded so
-    that every hidden activation is ``silu`` of the layer's output, in place.
-
-    The flipped swish is h(z) = z sigmoid(-z) = -silu(-z). Storing a_j = -h_j = silu(-z_j)
-    instead of h_j, the layers compute -z_j directly:
-    -z_0 = (-W_0) x + (-b_0); -z_j = W_j a_{j-1} + (-b_j) for hidden j >= 1; and the output
-    W_L h + b_L = (-W_L) a + b_L. Negation is exact, and ``silu`` (y / (1 + e^-y)) evaluates
-    the same function as the sigmoid-then-multiply of :func:`~ionocraft.models.mlp._act_forward`
-    in one pass instead of three, with rounding differences in the last bit."""
-    n = len(params) // 2
-    out = []
-    for k in range(n):
-        w, b = params[2 * k], params[2 * k + 1]
-        out += [-w if k in (0, n - 1) else w, b if k == n - 1 else -b]
-    return out
-
-
 def _plan_act(name: str, z: torch.Tensor, aux: torch.Tensor) -> None:
-    """A hidden activation in place for planning: ``silu`` for the flipped swish (its weights
-    sign-folded, :func:`_fold_signs`), else :func:`~ionocraft.models.mlp._act_forward`."""
+    """A hidden activation in place for planning, lane-invariant like
+    :data:`~ionocraft.models.mlp.ACTIVATIONS` (see there): the flipped swish as
+    z / (1 + e^z) and the swish as z / (1 + e^-z), one rounding fewer than the training
+    pass's sigmoid-then-multiply (the last bit may differ); ``relu`` and ``tanh`` as there."""
     if name == "flipped_swish":
-        torch.ops.aten.silu_(z)
+        z.div_(torch.exp(z, out=aux).add_(1))
+    elif name == "swish":
+        z.div_(torch.exp(torch.neg(z, out=aux), out=aux).add_(1))
     else:
         _act_forward(name, z, z, aux)
 
@@ -224,8 +210,7 @@ class LearnedDynamics:
         """Planning weights of the robots in ``index``: the input normaliser folded into the
         first layer and the target de-normaliser into the mean half of the last layer, so a
         forward pass maps raw [x, u] straight to the predicted state change (float64 fold,
-        then cast to the planning dtype). For the flipped swish the signs are folded too
-        (:func:`_fold_signs`), so that its activation is one in-place ``silu``."""
+        then cast to the planning dtype)."""
         key = tuple(index.tolist())
         if key not in self._params:
             if len(self._params) > 8:
@@ -243,8 +228,6 @@ class LearnedDynamics:
                 wl = ps[-2][..., :out] * sd_out[:, None, :]
                 bl = ps[-1][..., :out] * sd_out[:, None, :] + mu_out[:, None, :]
                 folded = [w0, b0, *ps[2:-2], wl, bl]  # >= 1 hidden layer, so >= 2 layers
-                if self.net.spec.activation == "flipped_swish":
-                    folded = _fold_signs(folded)
                 self._params[key] = [p.to(self.device, self.dtype).contiguous()
                                      for p in folded]
         return self._params[key]
@@ -272,11 +255,10 @@ class LearnedDynamics:
         weights (250 x 250) and activations (K x 250) stay in cache from one layer's GEMM
         through its activation into the next layer, where the batched path streams all
         members' activations through memory between ops. The same kernels on the same
-        values: bit-identical to the batched path except where a member's activation block
-        (K x width) is not a whole number of SIMD vectors, whose last elements take the
-        elementwise kernel's scalar path, and in the output layer, multiplied by its
-        transposed weights (a faster kernel with another summation order): differences in
-        the last bit or two (relative 1e-6), as between thread counts."""
+        values: bit-identical to the batched path except in the output layer, multiplied by
+        its transposed weights (a faster kernel with another summation order): differences
+        in the last bit or two (relative 1e-6). A robot's prediction does not depend on which
+        other robots share the call (``tests/test_kernel_paths.py``)."""
         n_layers = len(params) // 2
         act = self.net.spec.activation
         m, k = h.shape[0], h.shape[1]

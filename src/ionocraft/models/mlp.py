@@ -19,6 +19,9 @@ constant; :func:`summed_gaussian_loss`):
 
     loss = sum_rows sum_j [(y_j - mu_j)^2 exp(-logvar_j) + logvar_j]
 
+Every elementwise op is lane-invariant (see the comment below :mod:`torch`'s import): a
+member's outputs do not depend on the other members in the call, nor on the thread count.
+
 Activations: ``relu``, ``swish`` (x sigmoid(x)), ``tanh`` and ``flipped_swish``
 (x sigmoid(-x) = x / (1 + e^x): the published implementation's "Swish" with beta = 1).
 Initialisation (``init``): ``uniform`` (like ``nn.Linear``: weights and biases
@@ -44,16 +47,72 @@ from typing import Any
 
 import torch
 from torch import nn
-from torch.nn import functional
+
+# ----------------------------------------------------------------- lane-invariant kernels
+# ATen evaluates an elementwise op on a SIMD vector of 8 (AVX2) or 16 (AVX-512) floats at a
+# time and the elements left over at the end of a contiguous run (or of a thread's share of
+# it) one by one. For ``sigmoid``, ``silu`` and ``softplus`` the one-by-one path is another
+# formula (measured on an AVX2 host: 4 % of float32 inputs of sigmoid and 10 % of softplus
+# round differently), so a member's value depended on where its block fell in the batch:
+# on how many models share the call (robot workers, shards), on the thread count, on the
+# CPU. The functions below use only ops whose result does not depend on the element's
+# position: exp and log1p (vectorised also on the leftover elements, as a partial vector)
+# and IEEE add, mul, div and reciprocal (correctly rounded either way). Tested in
+# ``tests/test_kernel_paths.py``.
+
+
+def sigmoid_values(z: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """sigmoid(z) = 1 / (1 + exp(-z)), the same bits for an element wherever it sits in the
+    tensor (``out`` may be ``z``'s own storage)."""
+    out = torch.neg(z, out=out) if out is not None else torch.neg(z)
+    return torch.exp(out, out=out).add_(1).reciprocal_()
+
+
+class _Sigmoid(torch.autograd.Function):
+    """:func:`sigmoid_values` with torch's own sigmoid gradient, g s (1 - s)
+    (``sigmoid_backward``: plain arithmetic, lane-invariant)."""
+
+    @staticmethod
+    def forward(ctx: Any, z: torch.Tensor) -> torch.Tensor:
+        s = sigmoid_values(z)
+        ctx.save_for_backward(s)
+        return s
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        (s,) = ctx.saved_tensors
+        return torch.ops.aten.sigmoid_backward(grad, s)
+
+
+def sigmoid(z: torch.Tensor) -> torch.Tensor:
+    """Lane-invariant sigmoid with torch's gradient (autograd through :class:`_Sigmoid`)."""
+    if z.requires_grad and torch.is_grad_enabled():
+        return _Sigmoid.apply(z)
+    return sigmoid_values(z)
+
+
+def softplus(x: torch.Tensor) -> torch.Tensor:
+    """softplus(x) = log(1 + e^x), x itself above 20 (torch's threshold), lane-invariant;
+    differentiable by autograd (every op's gradient is plain arithmetic)."""
+    return torch.where(x > 20.0, x, torch.log1p(torch.exp(x.clamp(max=20.0))))
 
 
 def flipped_swish(x: torch.Tensor) -> torch.Tensor:
     """x * sigmoid(-x) = x / (1 + exp(x)) (the published model's activation)."""
-    return x * torch.sigmoid(-x)
+    if x.requires_grad and torch.is_grad_enabled():
+        return x * sigmoid(-x)
+    return x * torch.exp(x).add_(1).reciprocal_()  # sigmoid(-x): the same bits, one op less
 
 
-ACTIVATIONS = {"relu": torch.relu, "swish": functional.silu, "tanh": torch.tanh,
+def swish(x: torch.Tensor) -> torch.Tensor:
+    """x * sigmoid(x) (SiLU)."""
+    return x * sigmoid(x)
+
+
+ACTIVATIONS = {"relu": torch.relu, "swish": swish, "tanh": torch.tanh,
                "flipped_swish": flipped_swish}
+"""Hidden activations by name; every one lane-invariant (``relu`` is a comparison, ``tanh``
+is vectorised on the leftover elements too)."""
 
 
 def _act_forward(name: str, z: torch.Tensor, y: torch.Tensor, aux: torch.Tensor) -> (
@@ -62,17 +121,16 @@ def _act_forward(name: str, z: torch.Tensor, y: torch.Tensor, aux: torch.Tensor)
     """Activation ``name`` of z (M, B, d) into y; returns what its backward needs.
 
     The ops of :data:`ACTIVATIONS` (``relu`` is ``clamp_min(0)`` in ATen), written into
-    preallocated buffers (``aux``: flipped swish's sigmoid(-z)), so the same values."""
+    preallocated buffers (``aux``: the sigmoid), so the same values."""
     if name == "flipped_swish":
-        torch.sigmoid(torch.neg(z, out=aux), out=aux)
-        torch.mul(z, aux, out=y)
+        torch.mul(z, torch.exp(z, out=aux).add_(1).reciprocal_(), out=y)  # z sigmoid(-z)
+        return z, aux
+    if name == "swish":
+        torch.mul(z, sigmoid_values(z, out=aux), out=y)
         return z, aux
     if name == "relu":
         torch.clamp_min(z, 0, out=y)
         return (y,)
-    if name == "swish":
-        torch.ops.aten.silu.out(z, out=y)
-        return (z,)
     if name == "tanh":
         torch.tanh(z, out=y)
         return (y,)
@@ -83,18 +141,17 @@ def _act_backward(name: str, grad: torch.Tensor, saved: tuple[torch.Tensor, ...]
                   scratch: torch.Tensor) -> torch.Tensor:
     """Gradient w.r.t. the activation's input, overwriting ``grad`` (d loss / d y).
 
-    Autograd's formulas (derivatives.yaml) and kernels, so bit-identical to
-    ``torch.autograd.grad`` through :data:`ACTIVATIONS`; flipped swish y = z s,
-    s = sigmoid(-z): grad s + neg(sigmoid_backward(grad z, s)), here grad s - (...)."""
-    if name == "flipped_swish":
+    Autograd's formulas and kernels, so bit-identical to ``torch.autograd.grad`` through
+    :data:`ACTIVATIONS`: y = z s with s = sigmoid(+-z) gives grad s +- sigmoid_backward(grad
+    z, s) (flipped swish: minus, the inner negation's gradient)."""
+    if name in ("flipped_swish", "swish"):
         z, s = saved
         torch.ops.aten.sigmoid_backward.grad_input(torch.mul(grad, z, out=scratch), s,
                                                    grad_input=scratch)
-        return grad.mul_(s).sub_(scratch)
+        grad.mul_(s)
+        return grad.sub_(scratch) if name == "flipped_swish" else grad.add_(scratch)
     if name == "relu":
         return torch.ops.aten.threshold_backward.grad_input(grad, saved[0], 0, grad_input=grad)
-    if name == "swish":
-        return torch.ops.aten.silu_backward.grad_input(grad, saved[0], grad_input=grad)
     if name == "tanh":
         return torch.ops.aten.tanh_backward.grad_input(grad, saved[0], grad_input=grad)
     raise ValueError(f"no backward for activation {name!r}")
@@ -238,8 +295,8 @@ class EnsembleMLP(nn.Module):
         out_dim)."""
         out_dim = self.spec.out_dim
         mean, raw = h[..., :out_dim], h[..., out_dim:]
-        logvar = max_lv - functional.softplus(max_lv - raw)
-        logvar = min_lv + functional.softplus(logvar - min_lv)
+        logvar = max_lv - softplus(max_lv - raw)
+        logvar = min_lv + softplus(logvar - min_lv)
         return mean, logvar
 
     def loss_grads(self, x: torch.Tensor,

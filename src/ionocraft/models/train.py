@@ -45,6 +45,7 @@ from ionocraft.models.mlp import (
 )
 from ionocraft.models.normalize import Normalizer
 from ionocraft.params import N_ACTIONS, N_STATES
+from ionocraft.runtime.threads import torch_threads
 from ionocraft.seeding import as_torch_generator
 
 
@@ -358,6 +359,17 @@ def _pad(arrays: Sequence[NDArray[np.float64]], width: int) -> torch.Tensor:
     return out
 
 
+FIT_THREADS = 1
+"""torch threads that :func:`fit` and :func:`evaluate_nll` run on, whatever the process has.
+
+With one thread a model's result does not depend on how many models share the batched
+call: MKL's batched GEMM on one thread gives each member the bits of a GEMM of its own,
+where with two it splits a single model's first-layer gradient (10 x 18 @ 18 x 250) across
+threads in another order than a batch of them (measured; ``tests/test_kernel_paths.py``
+pins both facts). So a robot's model is the same trained alone in a robot worker, in a
+group, or among all R robots, on any thread count. The cost is small, as the step is
+bound by memory traffic and Python: see ``docs/performance.md``."""
+
 FIT_ENGINES = ("fast", "autograd")
 """How :func:`fit` computes each step (bit-identical results): ``fast`` -- one gather per
 epoch, the hidden layers differentiated by hand into preallocated buffers
@@ -385,6 +397,15 @@ def fit(net: EnsembleMLP, inputs: Sequence[NDArray[np.float64]],
     """
     if engine not in FIT_ENGINES:
         raise ValueError(f"unknown engine {engine!r}; choose from {FIT_ENGINES}")
+    with torch_threads(FIT_THREADS):
+        return _fit(net, inputs, targets, config, generators, members_per_dataset, engine)
+
+
+def _fit(net: EnsembleMLP, inputs: Sequence[NDArray[np.float64]],
+         targets: Sequence[NDArray[np.float64]], config: TrainConfig,
+         generators: Sequence[torch.Generator], members_per_dataset: int,
+         engine: str) -> FitResult:
+    """:func:`fit`'s body, on :data:`FIT_THREADS` threads."""
     n_sets, e = len(inputs), int(members_per_dataset)
     if len(targets) != n_sets or len(generators) != n_sets:
         raise ValueError("inputs, targets and generators must have one entry per dataset")
@@ -548,7 +569,13 @@ def evaluate_nll(dynamics: LearnedDynamics, data: Sequence[Transitions],
                  index: Sequence[int] | None = None, chunk: int = 8192) -> NDArray[np.float64]:
     """Mean Gaussian NLL (nats per target dimension, normalised targets) of each robot's
     model on ``data[i]`` (robot ``index[i]``); averaged over its ensemble members. NaN for an
-    empty dataset."""
+    empty dataset. Runs on :data:`FIT_THREADS` threads."""
+    with torch_threads(FIT_THREADS):
+        return _evaluate_nll(dynamics, data, index, chunk)
+
+
+def _evaluate_nll(dynamics: LearnedDynamics, data: Sequence[Transitions],
+                  index: Sequence[int] | None, chunk: int) -> NDArray[np.float64]:
     index = list(range(len(data))) if index is None else list(index)
     out = np.full(len(data), np.nan)
     e = dynamics.n_ensemble

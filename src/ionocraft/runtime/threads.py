@@ -27,6 +27,8 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 ENV_OVERRIDE = "IONOCRAFT_THREADS"
@@ -123,6 +125,23 @@ def apply(threads: int | None = None, *, force: bool = False) -> int:
         max_threads = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
         numba.set_num_threads(min(n, max_threads))
     return n
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """torch's intra-op thread count set to ``n`` inside the block, restored after (also on
+    an error). Model training runs inside ``torch_threads(1)``: see
+    :data:`ionocraft.models.train.FIT_THREADS`."""
+    import torch
+
+    before = torch.get_num_threads()
+    if before != n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
 
 
 def share(workers: int, threads: int | None = None) -> int:
