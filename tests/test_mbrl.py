@@ -128,6 +128,7 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
             assert torch.equal(getattr(getattr(m2, name), stat), getattr(getattr(m1, name), stat))
     info = json.loads((two / "run_info.json").read_text())
     assert info["robot_workers"] == 2
+    assert info["cpu_capability"] == torch.backends.cpu.get_cpu_capability()  # the kernel path
     # each worker's peak memory is kept (a process that imported torch: > 100 MiB)
     assert len(info["robot_worker_peak_rss_mib"]) == 2
     assert all(m > 100 for m in info["robot_worker_peak_rss_mib"])

@@ -70,13 +70,14 @@ def test_contention_benchmark_reports_ratios():
 
 
 def test_bench_table_names_machine_profile_and_reference(monkeypatch, capsys):
-    """The printed table says which CPU and which model profile a figure is for, and puts
-    the training engine beside its reference with the ratio and the identity check."""
+    """The printed table says which CPU, kernel path and model profile a figure is for, and
+    puts the training engine beside its reference with the ratio and the identity check."""
     import argparse
 
     from ionocraft.commands import bench
 
-    res = {"machine": {"cpu": "Test CPU 9000", "usable_cpus": 2},
+    res = {"machine": {"cpu": "Test CPU 9000", "cpu_capability": "AVX512",
+                       "cpu_flags": ["avx2", "avx512f", "avx512_bf16"], "usable_cpus": 2},
            "train": {"rows": [{"profile": "published", "models": 25, "samples_per_s": 50000.0,
                                "reference_samples_per_s": 25000.0, "ratio": 2.0,
                                "bit_identical": True}]},
@@ -87,6 +88,7 @@ def test_bench_table_names_machine_profile_and_reference(monkeypatch, capsys):
     assert bench.run(argparse.Namespace(json=False)) == 0
     out = capsys.readouterr().out
     assert "Test CPU 9000" in out
+    assert "capability AVX512 (avx2 avx512f avx512_bf16)" in out
     assert "training, published, 25 model(s)" in out
     assert "25,000 (autograd loop)" in out and "2.00x, bit-identical" in out
     assert "1 robot(s), published" in out and "0.45" in out

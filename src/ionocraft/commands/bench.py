@@ -46,10 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def collect(args: argparse.Namespace) -> dict[str, Any]:
-    from ionocraft.bench.timing import cpu_model
+    from ionocraft.runtime.machine import describe
     from ionocraft.runtime.threads import available_cpus
 
-    res: dict[str, Any] = {"machine": {"cpu": cpu_model(), "usable_cpus": available_cpus()}}
+    res: dict[str, Any] = {"machine": {**describe(), "usable_cpus": available_cpus()}}
     w = args.what
     if w in ("all", "sim"):
         from ionocraft.bench.sim import bench_sim
@@ -97,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     m = res["machine"]
-    t = Table(title=f"ionocraft benchmarks: {m['cpu']}, {m['usable_cpus']} usable CPU(s)")
+    flags = " ".join(m["cpu_flags"]) or "no flags read"
+    t = Table(title=f"ionocraft benchmarks: {m['cpu']}, torch CPU capability "
+                    f"{m['cpu_capability']} ({flags}), {m['usable_cpus']} usable CPU(s)")
     for col in ("what", "ours", "reference", "ratio / fraction", "target"):
         t.add_column(col, justify="right")
     if "sim" in res:

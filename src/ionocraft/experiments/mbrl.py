@@ -162,7 +162,10 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
     _atomic_write(layout.config, json.dumps(full_config, indent=2, sort_keys=True))
     import torch
 
-    info: dict[str, Any] = {"python": platform.python_version(), "torch": torch.__version__,
+    from ionocraft.runtime.machine import describe
+
+    info: dict[str, Any] = {**describe(), "python": platform.python_version(),
+                            "torch": torch.__version__,
                             "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
                             "robot_workers": robot_workers,
                             "started": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": {}}
