@@ -16,7 +16,7 @@ import torch
 from torch.nn import functional
 
 from ionocraft.models import ModelConfig, TrainConfig, Transitions, train_dynamics
-from ionocraft.models.dynamics import _plan_act
+from ionocraft.models.gemm_path import available_paths, plan_act
 from ionocraft.models.mlp import (
     ACTIVATIONS,
     EnsembleMLP,
@@ -87,7 +87,7 @@ def test_activation_gradients_are_lane_invariant(name, shape):
 def test_planning_activation_is_lane_invariant(name, shape):
     def plan(z):
         z = z.clone()
-        _plan_act(name, z, torch.empty_like(z))
+        plan_act(name, z, torch.empty_like(z))
         return z
 
     _assert_batch_is_alone(plan, [_inputs(shape)], f"planning {name}")
@@ -147,7 +147,13 @@ def test_planning_gemm_does_not_depend_on_threads(rows, width):
     out = []
     for n in (1, 2):
         with torch_threads(n):
-            out.append([torch.addmm(b, x, w), torch.addmm(b[:6], x, wt.t())])
+            calls = [torch.addmm(b, x, w), torch.addmm(b[:6], x, wt.t())]
+            if "onednn" in GEMM_PATHS:  # the fused inner product, each post-op it uses
+                lin = torch.ops.mkldnn._linear_pointwise
+                calls += [lin(x, w.t().contiguous(), b, post, [], "")
+                          for post in ("none", "swish", "relu", "tanh")]
+                calls.append(lin(x, wt, b[:6], "none", [], ""))
+            out.append(calls)
     for one, two in zip(*out, strict=True):
         assert torch.equal(one, two)
 
@@ -192,14 +198,18 @@ def test_a_robots_model_does_not_depend_on_its_group(profile, threads):
         assert nll[0] == evaluate_nll(ref, [data[2]], [0])[0]
 
 
+GEMM_PATHS = available_paths()
+"""Every float32 planning path this build can take (``ionocraft.models.gemm_path``)."""
+
 PLANNING = {**{k: (m, t, 37) for k, (m, t) in MODELS.items()},
             "published_paper_size": (PAPER_MODEL, replace(PAPER_TRAIN, epochs=1), 500)}
 """Models and candidate counts: at the paper's N = 500 x 250 an activation block is larger
 than one thread's share, so two threads split it mid-member."""
 
 
+@pytest.mark.parametrize("path", GEMM_PATHS)
 @pytest.mark.parametrize("profile", sorted(PLANNING))
-def test_a_robots_planning_does_not_depend_on_its_group_or_threads(profile):
+def test_a_robots_planning_does_not_depend_on_its_group_or_threads(profile, path):
     """Predicted returns of robot 2's candidates: the same bits planned among four robots or
     alone, on 1 or 2 threads (the candidates' rows not a whole number of SIMD vectors)."""
     from ionocraft.rewards import get_reward
@@ -207,6 +217,7 @@ def test_a_robots_planning_does_not_depend_on_its_group_or_threads(profile):
     model, train, n = PLANNING[profile]
     data = _data(4)
     dyn, _ = train_dynamics(data, model, train, [10, 11, 12, 13])
+    dyn.gemm_path = path
     g = torch.Generator().manual_seed(5)
     states = torch.randn(4, 12, generator=g) * 0.1
     acts = torch.rand(4, n, 3, 4, generator=g) * 1e-4

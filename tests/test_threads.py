@@ -81,8 +81,14 @@ def test_bench_table_names_machine_profile_and_reference(monkeypatch, capsys):
            "train": {"rows": [{"profile": "published", "models": 25, "samples_per_s": 50000.0,
                                "reference_samples_per_s": 25000.0, "ratio": 2.0,
                                "bit_identical": True}]},
+           "gemm": {"threads": 1, "peak_gflops": 190.0, "peak_path": "onednn",
+                    "chosen_path": {"path": "onednn", "source": "cache"},
+                    "paths": {"mkl": {"best_gflops": 86.0, "relative_error": 2.9e-7,
+                                      "float32_accurate": True},
+                              "bfloat16": {"best_gflops": 330.0, "relative_error": 4.2e-3,
+                                           "float32_accurate": False}}},
            "planning": {"profile": "published", "random_shooting": [
-               {"robots": 1, "ms_per_step": 8.0, "gflops": 80.0,
+               {"robots": 1, "ms_per_step": 8.0, "gflops": 80.0, "gemm_path": "onednn",
                 "fraction_of_gemm_peak": 0.45}]}}
     monkeypatch.setattr(bench, "collect", lambda args: res)
     assert bench.run(argparse.Namespace(json=False)) == 0
@@ -91,7 +97,10 @@ def test_bench_table_names_machine_profile_and_reference(monkeypatch, capsys):
     assert "capability AVX512 (avx2 avx512f avx512_bf16)" in out
     assert "training, published, 25 model(s)" in out
     assert "25,000 (autograd loop)" in out and "2.00x, bit-identical" in out
-    assert "1 robot(s), published" in out and "0.45" in out
+    assert "1 robot(s), published" in out and "GFLOP/s, onednn)" in out and "0.45" in out
+    # the peak is the fastest float32 path's, and the reduced-precision rate is labelled so
+    assert "190 GFLOP/s (onednn)" in out and "planning: onednn" in out and "choice: cache" in out
+    assert "GEMM, bfloat16 (reduced precision)" in out and "error 4.2e-03" in out
 
 
 def test_robot_workers_from_flag_or_environment(monkeypatch):

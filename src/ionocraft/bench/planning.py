@@ -2,8 +2,9 @@
 
 * one MPC step with the paper's settings (random shooting, N = 500, H = 5, the ``published``
   3 x 250 model, :data:`PLANNING_PROFILE`) for 1 and 25 robots: ms per step, achieved
-  GFLOP/s (the model's matrix multiplies, counted as 2 m k n each), and the ratio to this
-  machine's float32 GEMM peak (:func:`ionocraft.bench.gemm.gemm_peak`, same threads);
+  GFLOP/s (the model's matrix multiplies, counted as 2 m k n each), the GEMM path planning
+  took (:mod:`ionocraft.models.gemm_path`), and the ratio to this machine's float32 GEMM peak
+  (:func:`ionocraft.bench.gemm.gemm_peak`: the fastest float32-accurate path, same threads);
 * the same work through ``pytorch_mppi`` (optional ``bench`` extra): their time over ours for
   one MPPI step (N = 500, H = 5, the same model, one robot), ours being
   :class:`ionocraft.planners.MPPI` with one iteration;
@@ -92,6 +93,7 @@ def bench_planning(repeat: int = 20, robots: tuple[int, ...] = (1, 25),
                       max(5, repeat // 3))
         gflops = _flops_per_step(dyn, r, 500, 5) / (ms * 1e-3) / 1e9
         rows.append({"robots": r, "ms_per_step": ms, "ms_per_robot": ms / r,
+                     "gemm_path": dyn.planning_gemm_path() if device == "cpu" else device,
                      "gflops": gflops, "fraction_of_gemm_peak": gflops / peak_gflops})
     return {"dtype": dtype, "device": device, "threads": torch.get_num_threads(),
             "profile": PLANNING_PROFILE, "gemm_peak_gflops": peak_gflops,

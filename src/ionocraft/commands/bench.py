@@ -1,8 +1,9 @@
 """``ionocraft bench [WHAT] [--json]``: benchmarks, each beside a same-process reference.
 
-WHAT: ``sim`` (simulator vs plain NumPy), ``gemm`` (float32 GEMM peak), ``planning`` (MPC
-step, GFLOP/s, fraction of the GEMM peak), ``mppi`` (ours vs pytorch_mppi), ``train``
-(model training samples/s), ``e2e`` (reproduce --quick wall time, full-run estimate),
+WHAT: ``sim`` (simulator vs plain NumPy), ``gemm`` (GEMM rate per path, the float32 peak
+and the path planning takes), ``planning`` (MPC step, GFLOP/s, fraction of that peak),
+``mppi`` (ours vs pytorch_mppi), ``train`` (model training samples/s), ``e2e`` (reproduce
+--quick wall time, full-run estimate),
 ``contention`` (planning step and simulator quiet, then beside ``--busy N`` busy processes the
 benchmark starts itself, as slowdown ratios, under ionocraft's thread policy and under
 spinning OpenMP threads), ``robots`` (one paper-size MBRL trial in one process against the
@@ -118,13 +119,23 @@ def run(args: argparse.Namespace) -> int:
                               f">= {ST['one_robot_substeps_per_s']:,}" if row["batch"] == 1
                               else ""))
     if "gemm" in res:
-        t.add_row("float32 GEMM peak", f"{res['gemm']['peak_gflops']:.0f} GFLOP/s",
-                  f"{res['gemm']['threads']} threads", "", "")
+        gm = res["gemm"]
+        for path, r in gm.get("paths", {}).items():
+            err = "" if r["relative_error"] is None else f"error {r['relative_error']:.1e}"
+            kind = "" if r["float32_accurate"] else " (reduced precision)"
+            t.add_row(f"GEMM, {path}{kind}", f"{r['best_gflops']:.0f} GFLOP/s",
+                      f"{gm['threads']} threads", err, "")
+        chosen = gm.get("chosen_path") or {}
+        t.add_row("float32 GEMM peak",
+                  f"{gm['peak_gflops']:.0f} GFLOP/s ({gm.get('peak_path', '?')})",
+                  f"planning: {chosen.get('path', '?')}",
+                  f"choice: {chosen.get('source', '?')}", "")
     if "planning" in res:
         for row in res["planning"]["random_shooting"]:
             t.add_row(f"MPC step N=500 H=5, {row['robots']} robot(s), "
                       f"{res['planning']['profile']}",
-                      f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s)", "GEMM peak",
+                      f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s, "
+                      f"{row.get('gemm_path', '?')})", "GEMM peak",
                       f"{row['fraction_of_gemm_peak']:.2f}",
                       ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
     if "mppi" in res and "ratio" in res["mppi"]:
@@ -168,5 +179,5 @@ def run(args: argparse.Namespace) -> int:
                   "")
         t.add_row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
                   "", "")
-    Console(width=140).print(t)
+    Console(width=160).print(t)
     return 0

@@ -43,25 +43,13 @@ from typing import Any
 
 import torch
 
-from ionocraft.models.mlp import EnsembleMLP, _act_forward
+from ionocraft.models import gemm_path as gemm
+from ionocraft.models.mlp import EnsembleMLP
 from ionocraft.models.normalize import Normalizer
 from ionocraft.params import N_STATES
 
 PROPAGATIONS = ("mean", "random", "fixed")
 ANGLE_MODES = ("learned", "kinematic")
-
-
-def _plan_act(name: str, z: torch.Tensor, aux: torch.Tensor) -> None:
-    """A hidden activation in place for planning, lane-invariant like
-    :data:`~ionocraft.models.mlp.ACTIVATIONS` (see there): the flipped swish as
-    z / (1 + e^z) and the swish as z / (1 + e^-z), one rounding fewer than the training
-    pass's sigmoid-then-multiply (the last bit may differ); ``relu`` and ``tanh`` as there."""
-    if name == "flipped_swish":
-        z.div_(torch.exp(z, out=aux).add_(1))
-    elif name == "swish":
-        z.div_(torch.exp(torch.neg(z, out=aux), out=aux).add_(1))
-    else:
-        _act_forward(name, z, z, aux)
 
 
 class LearnedDynamics:
@@ -139,7 +127,7 @@ class LearnedDynamics:
         self.state_dtype = torch.float32
         self._params: dict[tuple[int, ...], list[torch.Tensor]] = {}
         self._buffers: dict[tuple[Any, ...], torch.Tensor] = {}
-        self._last_t: tuple[list[torch.Tensor], torch.Tensor] | None = None
+        self._prepared: tuple[list[torch.Tensor], str, list[torch.Tensor]] | None = None
         self.angles = angles
         self.control_dt_s = float(control_dt_s)
         self._rhs: Any = None
@@ -149,12 +137,15 @@ class LearnedDynamics:
         members: the same predictions to the last bit or two (see there), and faster, as
         its weights and activations stay in cache (measured, 25 robots, N = 500, H = 5,
         published profile, 1 thread: 1.24x)."""
+        self.gemm_path: str | None = None
+        """``"mkl"`` or ``"onednn"`` for the CPU member loop; ``None`` (default): the one
+        :mod:`ionocraft.models.gemm_path` chose for this machine, fixed at first use."""
 
     def __getstate__(self) -> dict[str, Any]:
         """For pickling (a model sent back from a worker process): without the planning
         caches, which are rebuilt on first use (the compiled kinematics is not picklable)."""
         state = dict(self.__dict__)
-        state.update(_params={}, _buffers={}, _last_t=None, _rhs=None)
+        state.update(_params={}, _buffers={}, _prepared=None, _rhs=None)
         return state
 
     @classmethod
@@ -198,6 +189,7 @@ class LearnedDynamics:
                   angles=first.angles, control_dt_s=first.control_dt_s,
                   target_index=first.target_index.tolist(), n_states=first.state_dim)
         out.member_loop = first.member_loop
+        out.gemm_path = first.gemm_path
         return out
 
     # ------------------------------------------------------------------ helpers
@@ -246,7 +238,7 @@ class LearnedDynamics:
             buf = self._buffer(("layer", k), (h.shape[0], h.shape[1], w.shape[2]))
             torch.baddbmm(b, h, w, out=buf)
             if k < n_layers - 1:
-                _plan_act(act, buf, self._buffer(("aux",), buf.shape))
+                gemm.plan_act(act, buf, self._buffer(("aux",), buf.shape))
             h = buf
         return h.to(self.state_dtype)
 
@@ -254,31 +246,36 @@ class LearnedDynamics:
         """:meth:`_delta` on the CPU, one member at a time through the whole network: its
         weights (250 x 250) and activations (K x 250) stay in cache from one layer's GEMM
         through its activation into the next layer, where the batched path streams all
-        members' activations through memory between ops. The same kernels on the same
-        values: bit-identical to the batched path except in the output layer, multiplied by
-        its transposed weights (a faster kernel with another summation order): differences
-        in the last bit or two (relative 1e-6). A robot's prediction does not depend on which
-        other robots share the call (``tests/test_kernel_paths.py``)."""
-        n_layers = len(params) // 2
+        members' activations through memory between ops. The GEMMs and activations take
+        :attr:`gemm_path` (:mod:`ionocraft.models.gemm_path`): on ``mkl`` the same kernels
+        as the batched path except the output layer, multiplied by its transposed weights
+        (differences in the last bit or two, relative 1e-6); ``onednn`` agrees to float32
+        roundoff. On either, a robot's prediction does not depend on which other robots
+        share the call nor on the thread count (``tests/test_kernel_paths.py``)."""
+        path = self.planning_gemm_path()
         act = self.net.spec.activation
         m, k = h.shape[0], h.shape[1]
         out = self._buffer(("out",), (m, k, params[-1].shape[-1]))
-        if self._last_t is None or self._last_t[0] is not params:
-            # the output layer (width x a few targets) as (targets, width) rows: MKL's
-            # kernel for a thin right-hand side is ~2.4x faster transposed (N = 6: 80 vs 190 us)
-            self._last_t = (params, params[-2].transpose(1, 2).contiguous())
-        wl = self._last_t[1]
+        if self._prepared is None or self._prepared[0] is not params or (
+                self._prepared[1] != path):
+            self._prepared = (params, path, gemm.prepare(path, params, act))
+        prepared = self._prepared[2]
+        n_layers = len(params) // 2
         hidden = [self._buffer(("hidden", j), (k, params[2 * j].shape[2]))
                   for j in range(n_layers - 1)]
         aux = [self._buffer(("aux", j), t.shape) for j, t in enumerate(hidden)]
         for i in range(m):
-            x = h[i]
-            for j in range(n_layers - 1):
-                torch.addmm(params[2 * j + 1][i], x, params[2 * j][i], out=hidden[j])
-                _plan_act(act, hidden[j], aux[j])
-                x = hidden[j]
-            torch.addmm(params[-1][i], x, wl[i].t(), out=out[i])
+            gemm.forward_member(path, act, prepared, i, h[i], hidden, aux, out[i])
         return out
+
+    def planning_gemm_path(self) -> str:
+        """The path of the CPU member loop: :attr:`gemm_path` if set, else
+        :func:`ionocraft.models.gemm_path.chosen_path` for float32 (``mkl`` for other
+        dtypes, whose ``addmm`` torch already routes to oneDNN)."""
+        if self.gemm_path is None:
+            self.gemm_path = (gemm.chosen_path() if self.dtype == torch.float32
+                              else "mkl")
+        return self.gemm_path
 
     def _buffer(self, name: tuple[Any, ...], shape: tuple[int, ...]) -> torch.Tensor:
         """A reused planning buffer (device, planning dtype) by name and shape."""

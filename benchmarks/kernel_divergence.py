@@ -1,0 +1,130 @@
+"""How far two kernel paths carry one MBRL trial apart (issue: results that hold on every CPU).
+
+Runs the same MBRL command under two environments (by default ``ATEN_CPU_CAPABILITY=avx2``
+and the host's own ``avx512``, one thread each, side by side) and compares what they wrote:
+
+* the models trained after trial 0 (the same data in both): largest weight difference;
+* the trial-1 flights, robot by robot: bit-identical or not, the first control step whose
+  chosen action differs, the first step whose state differs, and the final yaw of each;
+* the trial records (steps, crash, yaw rate, largest angles): how many robots agree.
+
+    python benchmarks/kernel_divergence.py --out /tmp/div            # paper size, ~6 min
+    python benchmarks/kernel_divergence.py --compare /tmp/div/a /tmp/div/b  # runs done
+    python benchmarks/kernel_divergence.py --env-a IONOCRAFT_GEMM_PATH=mkl \\
+        --env-b IONOCRAFT_GEMM_PATH=onednn --out /tmp/gemm        # two GEMM paths
+
+Prints a summary and writes ``divergence.json`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+RECORD_COLUMNS = ("steps", "crashed", "psi_end_deg", "yaw_rate_deg_s", "max_abs_theta_deg",
+                  "max_abs_phi_deg")
+
+
+def _models(folder: Path, trial: int) -> dict[str, np.ndarray]:
+    from safetensors.numpy import load_file
+
+    return load_file(str(folder / "models" / f"trial_{trial}.safetensors"))
+
+
+def compare(a: Path, b: Path, trial: int = 1) -> dict[str, object]:
+    import pandas as pd
+
+    ma, mb = _models(a, trial), _models(b, trial)
+    weight_diff = max(float(np.abs(ma[k].astype(np.float64) - mb[k]).max()) for k in ma)
+    weight_scale = max(float(np.abs(ma[k]).max()) for k in ma)
+    fa = np.load(a / "flights" / f"trial_{trial}.npz")
+    fb = np.load(b / "flights" / f"trial_{trial}.npz")
+    robots = []
+    for r in range(fa["states"].shape[0]):
+        n = int(min(fa["steps"][r], fb["steps"][r]))
+        ca, cb = fa["choices"][r, :n], fb["choices"][r, :n]
+        sa, sb = fa["states"][r, :n + 1], fb["states"][r, :n + 1]
+        first_choice = int(np.argmax(ca != cb)) if (ca != cb).any() else None
+        first_state = int(np.argmax((sa != sb).any(axis=1))) if (sa != sb).any() else None
+        robots.append({"robot": r, "identical": bool(
+            fa["steps"][r] == fb["steps"][r] and first_state is None),
+            "first_choice_differs": first_choice, "first_state_differs": first_state,
+            "steps": [int(fa["steps"][r]), int(fb["steps"][r])],
+            "psi_end_deg": [float(np.degrees(fa["states"][r, fa["steps"][r], 3])),
+                            float(np.degrees(fb["states"][r, fb["steps"][r], 3]))]})
+    ta = pd.read_csv(a / "trials.csv")
+    tb = pd.read_csv(b / "trials.csv")
+    ta, tb = ta[ta.controller.str.startswith("mbrl")], tb[tb.controller.str.startswith("mbrl")]
+    same = (ta[list(RECORD_COLUMNS)].to_numpy() == tb[list(RECORD_COLUMNS)].to_numpy()).all(1)
+    per_trial = {}
+    for t in sorted(set(ta.trial)):
+        sel = (ta.trial == t).to_numpy()
+        per_trial[int(t)] = {
+            "records_identical": int(same[sel].sum()), "robots": int(sel.sum()),
+            "median_yaw_rate_deg_s": [float(ta.yaw_rate_deg_s[sel].median()),
+                                      float(tb.yaw_rate_deg_s[sel].median())],
+            "crash_rate": [float(ta.crashed[sel].mean()), float(tb.crashed[sel].mean())]}
+    flown = [x["first_choice_differs"] for x in robots if x["first_choice_differs"] is not None]
+    return {"trial": trial, "model_weight_max_abs_diff": weight_diff,
+            "model_weight_max_abs": weight_scale,
+            "flights_identical": sum(x["identical"] for x in robots), "robots": len(robots),
+            "median_first_choice_differs_step": float(np.median(flown)) if flown else None,
+            "records": per_trial, "per_robot": robots}
+
+
+def _run(env_pairs: list[str], out: Path, args: argparse.Namespace) -> subprocess.Popen[bytes]:
+    env = {**os.environ, **dict(p.split("=", 1) for p in env_pairs)}
+    cmd = [sys.executable, "-m", "ionocraft", "--threads", "1", "-q", "mbrl",
+           "--preset", args.preset, "--condition", "nominal", "--robots", str(args.robots),
+           "--trials", str(args.trials), "--steps", str(args.steps), "--profile", "published",
+           "--seed", "0", "--references", "", "--keep-models", "all", "--out", str(out)]
+    return subprocess.Popen(cmd, env=env)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("divergence"))
+    ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
+    ap.add_argument("--env-a", nargs="*", default=["ATEN_CPU_CAPABILITY=avx2"])
+    ap.add_argument("--env-b", nargs="*", default=["ATEN_CPU_CAPABILITY=avx512"])
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--robots", type=int, default=25)
+    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument("--steps", type=int, default=1000)
+    args = ap.parse_args(argv)
+    if args.compare:
+        a, b = args.compare
+    else:
+        a, b = args.out / "a", args.out / "b"
+        procs = [_run(args.env_a, a, args), _run(args.env_b, b, args)]
+        if any(p.wait() != 0 for p in procs):
+            print("a run failed", file=sys.stderr)
+            return 1
+    res = {"a": {"folder": str(a), "env": args.env_a}, "b": {"folder": str(b),
+                                                              "env": args.env_b}}
+    res.update(compare(a, b, args.trials))
+    (args.out if not args.compare else a.parent).mkdir(parents=True, exist_ok=True)
+    target = (args.out if not args.compare else a.parent) / "divergence.json"
+    target.write_text(json.dumps(res, indent=2))
+    print(f"models after trial 0: largest weight difference {res['model_weight_max_abs_diff']:.3g}"
+          f" (largest weight {res['model_weight_max_abs']:.3g})")
+    print(f"trial {args.trials} flights bit-identical: {res['flights_identical']} of "
+          f"{res['robots']}; median first step with another chosen action: "
+          f"{res['median_first_choice_differs_step']}")
+    for t, r in res["records"].items():
+        print(f"trial {t}: records identical {r['records_identical']}/{r['robots']}, median "
+              f"yaw rate {r['median_yaw_rate_deg_s'][0]:.2f} vs "
+              f"{r['median_yaw_rate_deg_s'][1]:.2f} deg/s, crash rate {r['crash_rate'][0]:.2f}"
+              f" vs {r['crash_rate'][1]:.2f}")
+    print(f"written: {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
