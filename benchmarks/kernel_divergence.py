@@ -3,10 +3,11 @@
 Runs the same MBRL command under two environments (by default ``ATEN_CPU_CAPABILITY=avx2``
 and the host's own ``avx512``, one thread each, side by side) and compares what they wrote:
 
-* the models trained after trial 0 (the same data in both): largest weight difference;
-* the trial-1 flights, robot by robot: bit-identical or not, the first control step whose
-  chosen action differs, the first step whose state differs, and the final yaw of each;
-* the trial records (steps, crash, yaw rate, largest angles): how many robots agree.
+* the models trained before the last trial: largest weight difference;
+* each MPC trial's flights, robot by robot: bit-identical or not, the first control step
+  whose chosen action differs, the first step whose state differs, the final yaw;
+* the trial records (steps, crash, yaw rate, largest angles): how many robots agree, and
+  each trial's median yaw rate and crash rate on both sides.
 
     python benchmarks/kernel_divergence.py --out /tmp/div            # paper size, ~6 min
     python benchmarks/kernel_divergence.py --compare /tmp/div/a /tmp/div/b  # runs done
@@ -37,15 +38,11 @@ def _models(folder: Path, trial: int) -> dict[str, np.ndarray]:
     return load_file(str(folder / "models" / f"trial_{trial}.safetensors"))
 
 
-def compare(a: Path, b: Path, trial: int = 1) -> dict[str, object]:
-    import pandas as pd
-
-    ma, mb = _models(a, trial), _models(b, trial)
-    weight_diff = max(float(np.abs(ma[k].astype(np.float64) - mb[k]).max()) for k in ma)
-    weight_scale = max(float(np.abs(ma[k]).max()) for k in ma)
+def _flights(a: Path, b: Path, trial: int) -> list[dict[str, object]]:
+    """Robot by robot: identical flight, first step with another action or state."""
     fa = np.load(a / "flights" / f"trial_{trial}.npz")
     fb = np.load(b / "flights" / f"trial_{trial}.npz")
-    robots = []
+    robots: list[dict[str, object]] = []
     for r in range(fa["states"].shape[0]):
         n = int(min(fa["steps"][r], fb["steps"][r]))
         ca, cb = fa["choices"][r, :n], fb["choices"][r, :n]
@@ -55,9 +52,20 @@ def compare(a: Path, b: Path, trial: int = 1) -> dict[str, object]:
         robots.append({"robot": r, "identical": bool(
             fa["steps"][r] == fb["steps"][r] and first_state is None),
             "first_choice_differs": first_choice, "first_state_differs": first_state,
-            "steps": [int(fa["steps"][r]), int(fb["steps"][r])],
+            "steps": [int(fa["steps"][r]), int(fb["steps"][r])], "compared_steps": n,
             "psi_end_deg": [float(np.degrees(fa["states"][r, fa["steps"][r], 3])),
                             float(np.degrees(fb["states"][r, fb["steps"][r], 3]))]})
+    return robots
+
+
+def compare(a: Path, b: Path, trials: int = 1) -> dict[str, object]:
+    """Models of the last trial, flights of trials 1..trials, and the records."""
+    import pandas as pd
+
+    ma, mb = _models(a, trials), _models(b, trials)
+    weight_diff = max(float(np.abs(ma[k].astype(np.float64) - mb[k]).max()) for k in ma)
+    weight_scale = max(float(np.abs(ma[k]).max()) for k in ma)
+    flights = {t: _flights(a, b, t) for t in range(1, trials + 1)}
     ta = pd.read_csv(a / "trials.csv")
     tb = pd.read_csv(b / "trials.csv")
     ta, tb = ta[ta.controller.str.startswith("mbrl")], tb[tb.controller.str.startswith("mbrl")]
@@ -65,17 +73,20 @@ def compare(a: Path, b: Path, trial: int = 1) -> dict[str, object]:
     per_trial = {}
     for t in sorted(set(ta.trial)):
         sel = (ta.trial == t).to_numpy()
+        f = flights.get(int(t), [])
+        differs = [x["first_choice_differs"] for x in f
+                   if x["first_choice_differs"] is not None]
         per_trial[int(t)] = {
             "records_identical": int(same[sel].sum()), "robots": int(sel.sum()),
+            "flights_identical": sum(bool(x["identical"]) for x in f),
+            "control_steps_compared": sum(int(x["compared_steps"]) for x in f),  # type: ignore
+            "first_step_with_another_action": sorted(differs),
             "median_yaw_rate_deg_s": [float(ta.yaw_rate_deg_s[sel].median()),
                                       float(tb.yaw_rate_deg_s[sel].median())],
             "crash_rate": [float(ta.crashed[sel].mean()), float(tb.crashed[sel].mean())]}
-    flown = [x["first_choice_differs"] for x in robots if x["first_choice_differs"] is not None]
-    return {"trial": trial, "model_weight_max_abs_diff": weight_diff,
-            "model_weight_max_abs": weight_scale,
-            "flights_identical": sum(x["identical"] for x in robots), "robots": len(robots),
-            "median_first_choice_differs_step": float(np.median(flown)) if flown else None,
-            "records": per_trial, "per_robot": robots}
+    return {"trials": trials, "last_model_weight_max_abs_diff": weight_diff,
+            "last_model_weight_max_abs": weight_scale, "records": per_trial,
+            "per_robot": {t: f for t, f in flights.items()}}
 
 
 def _run(env_pairs: list[str], out: Path, args: argparse.Namespace) -> subprocess.Popen[bytes]:
@@ -112,16 +123,16 @@ def main(argv: list[str] | None = None) -> int:
     (args.out if not args.compare else a.parent).mkdir(parents=True, exist_ok=True)
     target = (args.out if not args.compare else a.parent) / "divergence.json"
     target.write_text(json.dumps(res, indent=2))
-    print(f"models after trial 0: largest weight difference {res['model_weight_max_abs_diff']:.3g}"
-          f" (largest weight {res['model_weight_max_abs']:.3g})")
-    print(f"trial {args.trials} flights bit-identical: {res['flights_identical']} of "
-          f"{res['robots']}; median first step with another chosen action: "
-          f"{res['median_first_choice_differs_step']}")
+    print(f"models trained after trial {args.trials - 1}: largest weight difference "
+          f"{res['last_model_weight_max_abs_diff']:.3g} (largest weight "
+          f"{res['last_model_weight_max_abs']:.3g})")
     for t, r in res["records"].items():
-        print(f"trial {t}: records identical {r['records_identical']}/{r['robots']}, median "
-              f"yaw rate {r['median_yaw_rate_deg_s'][0]:.2f} vs "
-              f"{r['median_yaw_rate_deg_s'][1]:.2f} deg/s, crash rate {r['crash_rate'][0]:.2f}"
-              f" vs {r['crash_rate'][1]:.2f}")
+        print(f"trial {t}: records identical {r['records_identical']}/{r['robots']}, flights "
+              f"identical {r['flights_identical']} ({r['control_steps_compared']} control steps "
+              f"compared; first step with another action: "
+              f"{r['first_step_with_another_action'] or 'none'}), median yaw rate "
+              f"{r['median_yaw_rate_deg_s'][0]:.2f} vs {r['median_yaw_rate_deg_s'][1]:.2f} "
+              f"deg/s, crash rate {r['crash_rate'][0]:.2f} vs {r['crash_rate'][1]:.2f}")
     print(f"written: {target}")
     return 0
 

@@ -129,6 +129,9 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
     info = json.loads((two / "run_info.json").read_text())
     assert info["robot_workers"] == 2
     assert info["cpu_capability"] == torch.backends.cpu.get_cpu_capability()  # the kernel path
+    from ionocraft.models.gemm_path import chosen_path
+
+    assert info["gemm_path"] == chosen_path()
     # each worker's peak memory is kept (a process that imported torch: > 100 MiB)
     assert len(info["robot_worker_peak_rss_mib"]) == 2
     assert all(m > 100 for m in info["robot_worker_peak_rss_mib"])
@@ -233,6 +236,26 @@ def test_config_json_roundtrip_and_bad_configuration():
                 lambda: MBRLConfig.from_dict({"robots": 3})):
         with pytest.raises(ValueError):
             bad()
+
+
+def test_planning_dtype_is_named_checked_and_used():
+    """bfloat16 planning only when asked for: the trained model plans in it, the records
+    come out (training and the simulator stay float32), and a typo is an error naming the
+    key."""
+    from ionocraft.runtime.config import ConfigError
+
+    assert MBRLConfig().planning_dtype == "float32"
+    with pytest.raises(ConfigError, match="planning_dtype: must be one of float32, bfloat16"):
+        tiny(planning_dtype="float16")
+    cfg = tiny(planning_dtype="bfloat16")
+    full0 = run_trial(cfg, 0, [])
+    data = [full0.flights.transitions(j) for j in range(2)]
+    res = run_trial(cfg, 1, data)
+    assert res.dynamics.dtype == torch.bfloat16
+    assert all(np.isfinite(r["yaw_rate_deg_s"]) for r in res.records)
+    f32 = run_trial(tiny(), 1, data)
+    assert f32.dynamics.dtype == torch.float32
+    assert MBRLConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
 
 
 def test_primitive_similarity():

@@ -60,6 +60,8 @@ _FLAGS: tuple[tuple[str, str, Any, str], ...] = (
     ("--noise-std", "noise_std", float, "state noise per control step (unset: the preset's; "
      "0 = none)"),
     ("--device", "device", str, "cpu or cuda[:n] (planning)"),
+    ("--planning-dtype", "planning_dtype", str, "precision of the model in planning: float32, "
+     "or bfloat16 (reduced; see docs/reproducibility.md)"),
 )
 
 
@@ -70,6 +72,7 @@ def _dest(key: str) -> str:
 def _choices(key: str) -> list[str] | None:
     """The registry a key's value must come from (the same the config checks against)."""
     from ionocraft.mbrl import CONDITIONS, PLANNER_NAMES
+    from ionocraft.mbrl.config import PLANNING_DTYPES
     from ionocraft.models.data import INPUT_SETS
     from ionocraft.models.dynamics import ANGLE_MODES, PROPAGATIONS
     from ionocraft.models.train import PROFILES
@@ -78,7 +81,7 @@ def _choices(key: str) -> list[str] | None:
     return {"preset": sorted(PRESETS), "condition": list(CONDITIONS),
             "planner.name": list(PLANNER_NAMES), "profile": sorted(PROFILES),
             "model.propagation": list(PROPAGATIONS), "model.inputs": list(INPUT_SETS),
-            "model.angles": list(ANGLE_MODES)}.get(key)
+            "model.angles": list(ANGLE_MODES), "planning_dtype": list(PLANNING_DTYPES)}.get(key)
 
 
 @functools.lru_cache(maxsize=1)

@@ -162,9 +162,13 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
     _atomic_write(layout.config, json.dumps(full_config, indent=2, sort_keys=True))
     import torch
 
+    from ionocraft.models.gemm_path import choice
     from ionocraft.runtime.machine import describe
 
-    info: dict[str, Any] = {**describe(), "python": platform.python_version(),
+    gemm = choice()
+    info: dict[str, Any] = {**describe(), "gemm_path": gemm["path"],
+                            "gemm_path_source": gemm["source"],
+                            "python": platform.python_version(),
                             "torch": torch.__version__,
                             "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
                             "robot_workers": robot_workers,

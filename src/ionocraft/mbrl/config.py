@@ -22,6 +22,8 @@ CONDITIONS: dict[str, tuple[bool, bool]] = {
 """condition -> (inertia variation, random initial roll/pitch)."""
 
 PLANNER_NAMES = tuple(PLANNERS)
+PLANNING_DTYPES = ("float32", "bfloat16")
+"""Precisions of the planning forward pass (``MBRLConfig.planning_dtype``)."""
 DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500, "pattern": 0,
                       "tracking": 0}
 """Candidates per iteration when a :class:`PlannerConfig` names none (CEM: 5 iterations x
@@ -144,6 +146,10 @@ class MBRLConfig:
     tables onto the profile). oracle: plan with the true simulator (noise off) instead of a
     learned model -- no training. seed: root of every random stream. noise_std: state noise
     (None = preset's, 0.01). device: where the model plans (training runs on CPU).
+    planning_dtype: precision of the model's forward pass in planning, ``float32`` (default)
+    or ``bfloat16`` (bf16 matrix units where the CPU has them; states, rewards and training
+    stay float32): a reduced precision, asked for by name, never chosen for you (the paired
+    study in ``docs/reproducibility.md`` measures what it changes).
     refly_jump_deg: the published re-fly rule -- a robot's flight in which any Euler angle
     changes by more than this in one control step is discarded and flown again with fresh
     random streams (at most ``refly_attempts`` times; then the last flight is kept and
@@ -175,6 +181,7 @@ class MBRLConfig:
     seed: int = 0
     noise_std: float | None = None
     device: str = "cpu"
+    planning_dtype: str = "float32"
     refly_jump_deg: float | None = None
     refly_attempts: int = 10
 
@@ -226,6 +233,9 @@ class MBRLConfig:
         if self.refly_jump_deg is None:
             object.__setattr__(self, "refly_jump_deg", 5.0 if self.preset == "paper" else 0.0)
         check_number("refly_jump_deg", self.refly_jump_deg, 0, lim["refly_jump_deg"])
+        if self.planning_dtype not in PLANNING_DTYPES:
+            raise ConfigError(f"planning_dtype: must be one of {', '.join(PLANNING_DTYPES)}, "
+                              f"got {self.planning_dtype!r}")
         dev, sep, index = self.device.partition(":")
         if not (self.device in ("cpu", "cuda") or (
                 dev == "cuda" and sep and index.isascii() and index.isdigit())):

@@ -75,6 +75,9 @@ def train_models(config: MBRLConfig, trial: int, data: Sequence[Transitions],
     t0 = time.perf_counter()
     dyn, fit = train_dynamics(data, config.model, config.train, gens, device=config.device,
                               control_dt_s=config.params.control_dt_s)
+    import torch
+
+    dyn.dtype = getattr(torch, config.planning_dtype)
     held = fit.holdout_nll if fit.holdout_nll is not None else np.full(len(ids), np.nan)
     return dyn, time.perf_counter() - t0, held
 
@@ -266,12 +269,15 @@ class RobotPool:
     """``workers`` processes (spawned once, each with its share of the thread budget) that
     run the trials of disjoint robot groups side by side (:meth:`run_trial`).
 
-    A robot's trial depends only on its own data and seeded streams, so the merged result is
-    the one-process result (the flights to the bit in our checks, also at the paper's size
-    with 2 threads in one process against 1 in each worker: ``ionocraft bench robots``; see
-    the tests). The processes stop at :meth:`close` (or at the end of a ``with`` block), and
-    at once when a group fails or on Ctrl-C. Fewer threads than workers is allowed (each
-    gets one) but then the workers share cores, with a warning.
+    A robot's trial depends only on its own data and seeded streams, and its kernels give it
+    the same bits whichever robots share a call and on any thread count (training on
+    :data:`~ionocraft.models.train.FIT_THREADS`, lane-invariant activations, planning one
+    member per call), so the merged result is the one-process result to the bit, on any
+    CPU (``tests/test_kernel_paths.py`` and ``tests/test_mbrl.py``, run by ``make
+    test-cpus`` under each kernel path of the host). The processes stop at :meth:`close`
+    (or at the end of a ``with`` block), and at once when a group fails or on Ctrl-C. Fewer
+    threads than workers is allowed (each gets one) but then the workers share cores, with a
+    warning.
     """
 
     def __init__(self, workers: int, threads: int | None = None) -> None:

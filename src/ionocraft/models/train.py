@@ -367,8 +367,8 @@ call: MKL's batched GEMM on one thread gives each member the bits of a GEMM of i
 where with two it splits a single model's first-layer gradient (10 x 18 @ 18 x 250) across
 threads in another order than a batch of them (measured; ``tests/test_kernel_paths.py``
 pins both facts). So a robot's model is the same trained alone in a robot worker, in a
-group, or among all R robots, on any thread count. The cost is small, as the step is
-bound by memory traffic and Python: see ``docs/performance.md``."""
+group, or among all R robots, on any thread count. What it costs a two-thread process is
+measured in ``docs/reproducibility.md``."""
 
 FIT_ENGINES = ("fast", "autograd")
 """How :func:`fit` computes each step (bit-identical results): ``fast`` -- one gather per
