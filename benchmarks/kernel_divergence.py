@@ -1,7 +1,9 @@
-"""How far two kernel paths carry one MBRL trial apart (issue: results that hold on every CPU).
+"""How far two kernel paths (or precisions) carry the same MBRL run apart.
 
 Runs the same MBRL command under two environments (by default ``ATEN_CPU_CAPABILITY=avx2``
-and the host's own ``avx512``, one thread each, side by side) and compares what they wrote:
+and the host's own ``avx512``, one thread each, side by side; ``--args-a`` / ``--args-b``
+add options to one side, e.g. ``--planning-dtype bfloat16`` for the bf16 paired study) and
+compares what they wrote:
 
 * the models trained before the last trial: largest weight difference;
 * each MPC trial's flights, robot by robot: bit-identical or not, the first control step
@@ -11,6 +13,7 @@ and the host's own ``avx512``, one thread each, side by side) and compares what 
 
     python benchmarks/kernel_divergence.py --out /tmp/div            # paper size, ~6 min
     python benchmarks/kernel_divergence.py --compare /tmp/div/a /tmp/div/b  # runs done
+    python benchmarks/kernel_divergence.py --against-unit UNIT.json /tmp/div/b  # vs a result
     python benchmarks/kernel_divergence.py --env-a IONOCRAFT_GEMM_PATH=mkl \\
         --env-b IONOCRAFT_GEMM_PATH=onednn --out /tmp/gemm        # two GEMM paths
 
@@ -89,12 +92,39 @@ def compare(a: Path, b: Path, trials: int = 1) -> dict[str, object]:
             "per_robot": {t: f for t, f in flights.items()}}
 
 
-def _run(env_pairs: list[str], out: Path, args: argparse.Namespace) -> subprocess.Popen[bytes]:
+def against_unit(unit: Path, folder: Path) -> dict[str, object]:
+    """A run folder's trial records against a committed result unit's (``docs/results/...
+    /units/*.json``: computed on another machine, perhaps by an older version): per trial,
+    the robots whose records agree to the bit, and both sides' median yaw rate and crash
+    rate."""
+    import pandas as pd
+
+    theirs = pd.DataFrame(json.loads(unit.read_text())["result"]["trials"])
+    ours = pd.read_csv(folder / "trials.csv")
+    cols = [c for c in RECORD_COLUMNS if c != "yaw_rate_deg_s"]  # derived: numpy's last bit
+    out = {}
+    for t in sorted(set(ours.trial)):
+        a = theirs[theirs.trial == t].sort_values("robot")
+        b = ours[ours.trial == t].sort_values("robot")
+        same = (a[cols].to_numpy(float) == b[cols].to_numpy(float)).all(1)
+        out[int(t)] = {"records_identical": int(same.sum()), "robots": len(b),
+                       "differing_robots": [int(r) for r in b.robot[~same]],
+                       "median_yaw_rate_deg_s": [float(a.yaw_rate_deg_s.median()),
+                                                 float(b.yaw_rate_deg_s.median())],
+                       "crash_rate": [float(a.crashed.mean()), float(b.crashed.mean())]}
+    return {"unit": str(unit), "folder": str(folder), "records": out}
+
+
+def _run(env_pairs: list[str], extra: str, out: Path,
+         args: argparse.Namespace) -> subprocess.Popen[bytes]:
+    import shlex
+
     env = {**os.environ, **dict(p.split("=", 1) for p in env_pairs)}
     cmd = [sys.executable, "-m", "ionocraft", "--threads", "1", "-q", "mbrl",
            "--preset", args.preset, "--condition", "nominal", "--robots", str(args.robots),
            "--trials", str(args.trials), "--steps", str(args.steps), "--profile", "published",
-           "--seed", "0", "--references", "", "--keep-models", "all", "--out", str(out)]
+           "--seed", str(args.seed), "--references", "", "--keep-models", "all",
+           "--out", str(out), *shlex.split(extra)]
     return subprocess.Popen(cmd, env=env)
 
 
@@ -102,23 +132,44 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("divergence"))
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
+    ap.add_argument("--against-unit", nargs=2, type=Path, metavar=("UNIT_JSON", "FOLDER"),
+                    help="a committed result unit against a run folder of the same settings")
     ap.add_argument("--env-a", nargs="*", default=["ATEN_CPU_CAPABILITY=avx2"])
     ap.add_argument("--env-b", nargs="*", default=["ATEN_CPU_CAPABILITY=avx512"])
+    ap.add_argument("--args-a", default="", help="extra ionocraft mbrl options, side a")
+    ap.add_argument("--args-b", default="", help="extra ionocraft mbrl options, side b")
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--robots", type=int, default=25)
     ap.add_argument("--trials", type=int, default=1)
     ap.add_argument("--steps", type=int, default=1000)
     args = ap.parse_args(argv)
+    if args.against_unit:
+        res = against_unit(*args.against_unit)
+        for t, r in res["records"].items():  # type: ignore[attr-defined]
+            print(f"trial {t}: records identical {r['records_identical']}/{r['robots']} "
+                  f"(differ: {r['differing_robots'] or 'none'}), median yaw rate "
+                  f"{r['median_yaw_rate_deg_s'][0]:.2f} vs {r['median_yaw_rate_deg_s'][1]:.2f}"
+                  f" deg/s, crash rate {r['crash_rate'][0]:.2f} vs {r['crash_rate'][1]:.2f}")
+        print(json.dumps(res))
+        return 0
     if args.compare:
         a, b = args.compare
     else:
         a, b = args.out / "a", args.out / "b"
-        procs = [_run(args.env_a, a, args), _run(args.env_b, b, args)]
+        procs = [_run(args.env_a, args.args_a, a, args), _run(args.env_b, args.args_b, b, args)]
         if any(p.wait() != 0 for p in procs):
             print("a run failed", file=sys.stderr)
             return 1
-    res = {"a": {"folder": str(a), "env": args.env_a}, "b": {"folder": str(b),
-                                                              "env": args.env_b}}
+    res = {"a": {"folder": str(a), "env": args.env_a, "args": args.args_a},
+           "b": {"folder": str(b), "env": args.env_b, "args": args.args_b},
+           "settings": {"preset": args.preset, "robots": args.robots, "steps": args.steps,
+                        "seed": args.seed, "condition": "nominal", "profile": "published"}}
+    from ionocraft.runtime.machine import describe
+
+    res["machine"] = describe()
+    res["run_info"] = {side: json.loads((f / "run_info.json").read_text())
+                       for side, f in (("a", a), ("b", b))}
     res.update(compare(a, b, args.trials))
     (args.out if not args.compare else a.parent).mkdir(parents=True, exist_ok=True)
     target = (args.out if not args.compare else a.parent) / "divergence.json"

@@ -162,5 +162,28 @@ def test_a_model_keeps_its_path_and_other_dtypes_take_mkl(cache, monkeypatch):
     assert dyn.planning_gemm_path() == "mkl"
     monkeypatch.setenv(gemm.ENV, "onednn")
     assert dyn.planning_gemm_path() == "mkl"  # fixed at first use
-    dyn.gemm_path, dyn.dtype = None, torch.bfloat16
-    assert dyn.planning_gemm_path() == "mkl"
+    dyn.gemm_path, dyn.dtype = None, torch.float64
+    assert dyn.planning_gemm_path() == "mkl"  # oneDNN's inner product has no float64
+
+
+@needs_onednn
+def test_bfloat16_planning_takes_the_fused_path_too(cache, monkeypatch):
+    """bf16 on either path: close to float32 at bf16's precision (8 bits of mantissa)."""
+    from ionocraft.rewards import get_reward
+
+    monkeypatch.setenv(gemm.ENV, "onednn")
+    dyn, _ = train_dynamics(_data(2), replace(PAPER_MODEL, hidden=64),
+                            replace(PAPER_TRAIN, epochs=1), [1, 2])
+    g = torch.Generator().manual_seed(2)
+    states = torch.randn(2, 12, generator=g) * 0.1
+    acts = torch.rand(2, 100, 3, 4, generator=g) * 1e-4
+    reward = get_reward("sliding_sq")
+    f32 = dyn.returns(states, acts, reward)
+    dyn.dtype = torch.bfloat16
+    assert dyn.planning_gemm_path() == "onednn"
+    fused = dyn.returns(states, acts, reward)
+    dyn.gemm_path = "mkl"
+    plain = dyn.returns(states, acts, reward)
+    for got in (fused, plain):
+        assert got.dtype == torch.float32
+        assert (got - f32).abs().max() <= 0.05 * f32.abs().max()

@@ -125,7 +125,7 @@ class LearnedDynamics:
         self.device = torch.device(device)
         self.dtype = dtype
         self.state_dtype = torch.float32
-        self._params: dict[tuple[int, ...], list[torch.Tensor]] = {}
+        self._params: dict[tuple[Any, ...], list[torch.Tensor]] = {}
         self._buffers: dict[tuple[Any, ...], torch.Tensor] = {}
         self._prepared: tuple[list[torch.Tensor], str, list[torch.Tensor]] | None = None
         self.angles = angles
@@ -203,13 +203,13 @@ class LearnedDynamics:
         first layer and the target de-normaliser into the mean half of the last layer, so a
         forward pass maps raw [x, u] straight to the predicted state change (float64 fold,
         then cast to the planning dtype)."""
-        key = tuple(index.tolist())
+        key = (*index.tolist(), self.dtype)
         if key not in self._params:
             if len(self._params) > 8:
                 self._params.clear()
             members = self.members(index)
             with torch.no_grad():
-                full = key == tuple(range(self.n_robots))
+                full = key[:-1] == tuple(range(self.n_robots))
                 ps = [p.detach().double() for p in
                       self.net.member_params(None if full else members)][:-2]
                 mu_in, sd_in = self.input_norm.mean[members], self.input_norm.std[members]
@@ -270,16 +270,18 @@ class LearnedDynamics:
 
     def planning_gemm_path(self) -> str:
         """The path of the CPU member loop: :attr:`gemm_path` if set, else
-        :func:`ionocraft.models.gemm_path.chosen_path` for float32 (``mkl`` for other
-        dtypes, whose ``addmm`` torch already routes to oneDNN)."""
+        :func:`ionocraft.models.gemm_path.chosen_path` for float32 and bfloat16 (the fused
+        oneDNN path also serves bfloat16: 1.4-1.6x its ``addmm``, measured), ``mkl`` for
+        other dtypes."""
         if self.gemm_path is None:
-            self.gemm_path = (gemm.chosen_path() if self.dtype == torch.float32
+            self.gemm_path = (gemm.chosen_path() if self.dtype in (torch.float32,
+                                                                   torch.bfloat16)
                               else "mkl")
         return self.gemm_path
 
     def _buffer(self, name: tuple[Any, ...], shape: tuple[int, ...]) -> torch.Tensor:
         """A reused planning buffer (device, planning dtype) by name and shape."""
-        key = (*name, tuple(shape))
+        key = (*name, tuple(shape), self.dtype)
         buf = self._buffers.get(key)
         if buf is None:
             if len(self._buffers) > 32:
