@@ -186,3 +186,15 @@ def test_api_reference_builds_from_the_docstrings():
         assert f"### `{name}`" in text, name
     assert "``" not in text.replace("```", "")
     assert (ROOT / "docs" / "api.md").is_file()
+
+
+def test_reproducibility_page_is_generated_from_the_committed_comparisons():
+    """docs/reproducibility.md is what its generator writes from docs/results/kernel_paths
+    (no hand-copied numbers), and it names the machine of every table."""
+    import runpy
+
+    gen = runpy.run_path(str(ROOT / "docs" / "gen_reproducibility.py"))
+    text = gen["build"]()
+    assert (ROOT / "docs" / "reproducibility.md").read_text() == text, \
+        "docs/reproducibility.md is stale: run python docs/gen_reproducibility.py"
+    assert text.count("Measured on: ") >= 1 and "| claim | promise |" in text
