@@ -48,9 +48,10 @@ def _flights(a: Path, b: Path, trial: int) -> list[dict[str, object]]:
     robots: list[dict[str, object]] = []
     for r in range(fa["states"].shape[0]):
         n = int(min(fa["steps"][r], fb["steps"][r]))
-        ca, cb = fa["choices"][r, :n], fb["choices"][r, :n]
+        ca, cb = fa["actions"][r, :n], fb["actions"][r, :n]  # the forces the planner chose
         sa, sb = fa["states"][r, :n + 1], fb["states"][r, :n + 1]
-        first_choice = int(np.argmax(ca != cb)) if (ca != cb).any() else None
+        other = (ca != cb).any(axis=1)
+        first_choice = int(np.argmax(other)) if other.any() else None
         first_state = int(np.argmax((sa != sb).any(axis=1))) if (sa != sb).any() else None
         robots.append({"robot": r, "identical": bool(
             fa["steps"][r] == fb["steps"][r] and first_state is None),
