@@ -116,6 +116,56 @@ def against_unit(unit: Path, folder: Path) -> dict[str, object]:
     return {"unit": str(unit), "folder": str(folder), "records": out}
 
 
+def paired_replay(folder: Path, trial: int = 1, dtype: str = "bfloat16",
+                  gemm: str | None = None) -> dict[str, object]:
+    """Replay side a's recorded trial-``trial`` flights step by step: at every control step,
+    the robots still flying plan from the recorded (noisy) states twice, with the saved model
+    as the run planned (float32, the run's GEMM path) and as the variant (``dtype``, GEMM path
+    ``gemm`` or the same), each planner with the flight's own seeded streams (so both draw
+    the same candidates). The first replay must give the recorded forces (checked); the
+    fraction of steps where the variant picks another candidate is the paired measure."""
+    import pandas as pd
+    import torch
+
+    from ionocraft.mbrl import MBRLConfig
+    from ionocraft.mbrl.controllers import make_planner
+    from ionocraft.mbrl.streams import ACTION_STREAM
+    from ionocraft.models.io import load_dynamics
+    from ionocraft.seeding import torch_generator
+
+    config = MBRLConfig.from_dict(json.loads((folder / "config.json").read_text())["mbrl"])
+    fl = np.load(folder / "flights" / f"trial_{trial}.npz")
+    rec = pd.read_csv(folder / "trials.csv")
+    rec = rec[rec.trial == trial].sort_values("robot")
+    attempts = rec.reflown.to_numpy(int)
+    steps = fl["steps"]
+    info = json.loads((folder / "run_info.json").read_text())
+    run_path = info.get("gemm_path")
+    planners = {}
+    for name, path in (("float32", run_path), ("variant", gemm or run_path)):
+        dyn = load_dynamics(folder / "models" / f"trial_{trial}")
+        dyn.dtype = getattr(torch, "float32" if name == "float32" else dtype)
+        dyn.gemm_path = path
+        gens = [torch_generator(config.seed, r, trial, ACTION_STREAM, int(a))
+                for r, a in enumerate(attempts)]
+        planners[name] = make_planner(config, dyn, gens)
+        planners[name].reset()
+    n_steps, differ, mismatch = 0, 0, 0
+    with torch.inference_mode():
+        for t in range(int(steps.max())):
+            alive = np.flatnonzero(steps > t)
+            x = fl["states"][alive, t]
+            u32 = np.asarray(planners["float32"].plan(x, alive))
+            ulow = np.asarray(planners["variant"].plan(x, alive))
+            mismatch += int((u32 != fl["actions"][alive, t]).any(axis=1).sum())
+            differ += int((u32 != ulow).any(axis=1).sum())
+            n_steps += len(alive)
+    return {"trial": trial, "run_gemm_path": run_path,
+            "variant": {"dtype": dtype, "gemm_path": gemm or run_path}, "robot_steps": n_steps,
+            "steps_with_another_action": differ, "fraction": differ / max(1, n_steps),
+            "float32_replay_mismatches": mismatch}
+
+
 def _run(env_pairs: list[str], extra: str, out: Path,
          args: argparse.Namespace) -> subprocess.Popen[bytes]:
     import shlex
@@ -133,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("divergence"))
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
+    ap.add_argument("--replay", metavar="DTYPE[,GEMM]", default=None,
+                    help="also replay side a's trial-1 flights as run and as this variant, "
+                         "e.g. bfloat16 or float32,mkl (see paired_replay); on by default "
+                         "(bfloat16) when side b plans in bfloat16")
     ap.add_argument("--against-unit", nargs=2, type=Path, metavar=("UNIT_JSON", "FOLDER"),
                     help="a committed result unit against a run folder of the same settings")
     ap.add_argument("--env-a", nargs="*", default=["ATEN_CPU_CAPABILITY=avx2"])
@@ -172,6 +226,15 @@ def main(argv: list[str] | None = None) -> int:
     res["run_info"] = {side: json.loads((f / "run_info.json").read_text())
                        for side, f in (("a", a), ("b", b))}
     res.update(compare(a, b, args.trials))
+    replay = args.replay or ("bfloat16" if "bfloat16" in args.args_b else None)
+    if replay:
+        dtype, _, gemm = replay.partition(",")
+        res["paired_replay"] = paired_replay(a, 1, dtype, gemm or None)
+        pr = res["paired_replay"]
+        print(f"paired replay of trial 1 (side a's flights): {replay} chose another action in "
+              f"{pr['steps_with_another_action']} of {pr['robot_steps']} robot-steps "
+              f"({100 * pr['fraction']:.1f} %); float32 replay mismatches: "
+              f"{pr['float32_replay_mismatches']}")
     (args.out if not args.compare else a.parent).mkdir(parents=True, exist_ok=True)
     target = (args.out if not args.compare else a.parent) / "divergence.json"
     target.write_text(json.dumps(res, indent=2))

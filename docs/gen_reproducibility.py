@@ -112,6 +112,38 @@ def _cost() -> str:
             "two cores gets them back through `--robot-workers 2`.")
 
 
+def _bands(runs: list[dict]) -> list[str]:
+    """Per trial: the float32 seeds' range of median yaw rate and crash rate, and whether
+    each bfloat16 seed's value lies inside it."""
+    if len(runs) < 2:
+        return []
+    out = ["", f"Against the float32 seed band (the range over the {len(runs)} seeds' float32 "
+           "runs, per trial):", "",
+           "| trial | float32 median yaw rate, range over seeds | bfloat16, per seed | inside "
+           "| float32 crash rate, range | bfloat16, per seed | inside |",
+           "|---|---|---|---|---|---|---|"]
+    trials = sorted({t for d in runs for t in d["records"]}, key=int)
+    inside_all = True
+    for t in trials:
+        rs = [d["records"][t] for d in runs if t in d["records"]]
+        cells = []
+        for key in ("median_yaw_rate_deg_s", "crash_rate"):
+            f32 = [r[key][0] for r in rs]
+            low = [r[key][1] for r in rs]
+            lo, hi = min(f32), max(f32)
+            n_in = sum(lo <= v <= hi for v in low)
+            inside_all &= n_in == len(low)
+            cells += [f"{lo:.2f} - {hi:.2f}", ", ".join(f"{v:.2f}" for v in low),
+                      f"{n_in} / {len(low)}"]
+        out.append(f"| {t} | " + " | ".join(cells) + " |")
+    out += ["", "bfloat16 stays a named option, not the default: "
+            + ("its trial medians sit inside the float32 seed band here, but three seeds and "
+               "three trials are not the learning curves over ten trials that a default needs."
+               if inside_all else "some of its trial medians fall outside the float32 seed "
+               "band.")]
+    return out
+
+
 def build() -> str:
     out = [HEAD.replace("{cost}", _cost())]
     out.append("| comparison | trial | model weights, largest difference | identical flights "
@@ -183,6 +215,29 @@ def build() -> str:
         machines = {_machine(json.loads(p.read_text())) for p in found}
         out.append("")
         out.append(f"Measured on: {'; '.join(sorted(machines))}.")
+        out += _bands([json.loads(p.read_text()) for p in found])
+    replays = [(n, json.loads((RESULTS / n).read_text())) for n in
+               [*BF16, "replay_onednn_vs_mkl.json"] if (RESULTS / n).exists()]
+    replays = [(n, d) for n, d in replays if "paired_replay" in d]
+    if replays:
+        out.append("")
+        out.append("**Paired replay** (`--replay`): trial 1's recorded float32 flights "
+                   "replayed step by step, every robot still flying planning from its recorded "
+                   "state twice, as the run planned and as the variant, from the same seeded "
+                   "streams (so both draw the same candidates). The first replay reproduces "
+                   "every recorded force (the mismatch column), so the count is exactly the "
+                   "steps at which the variant alone would have flown another action.")
+        out.append("")
+        out.append("| run | planned with | variant | robot-steps | another action | "
+                   "replay mismatches |")
+        out.append("|---|---|---|---|---|---|")
+        for n, d in replays:
+            r = d["paired_replay"]
+            v = r["variant"]
+            out.append(f"| seed {d.get('settings', {}).get('seed', '?')} | float32, "
+                       f"{r['run_gemm_path'] or '?'} | {v['dtype']}, {v['gemm_path'] or '?'} | "
+                       f"{r['robot_steps']:,} | {r['steps_with_another_action']:,} "
+                       f"({100 * r['fraction']:.1f} %) | {r['float32_replay_mismatches']} |")
     out.append(TAIL)
     return "\n".join(out)
 

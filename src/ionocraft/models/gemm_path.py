@@ -22,6 +22,11 @@ is what keeps robot workers, shards and ``--threads`` bit-identical. MKL picks i
 CPU vendor, so on AMD CPUs with AVX-512 its float32 GEMM runs at about half of oneDNN's
 (measured: 86 vs 193 GFLOP/s at 500 x 250 x 250 on one thread of an AMD EPYC with AVX-512).
 
+``torch.compile`` is not a candidate: compiling one member's forward (Inductor, with and
+without ``freezing``) gave 2.0-2.2 ms against eager MKL's 2.2 ms and the fused oneDNN path's
+0.83-0.94 ms on the same AMD EPYC, one thread (Inductor lowers float32 linear layers to MKL),
+after 3-36 s of compilation.
+
 Reduced precision is never a candidate: bfloat16 planning is
 ``LearnedDynamics(dtype=torch.bfloat16)``, asked for by name. The oneDNN path is refused
 if torch has been told to trade float32 matmul precision (``torch.backends.mkldnn.matmul.
