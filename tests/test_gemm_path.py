@@ -187,3 +187,17 @@ def test_bfloat16_planning_takes_the_fused_path_too(cache, monkeypatch):
     for got in (fused, plain):
         assert got.dtype == torch.float32
         assert (got - f32).abs().max() <= 0.05 * f32.abs().max()
+
+
+def test_an_unwritable_cache_falls_back_to_the_default_for_every_process(tmp_path,
+                                                                       monkeypatch, caplog):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("IONOCRAFT_CACHE_DIR", str(blocker))
+    monkeypatch.delenv(gemm.ENV, raising=False)
+    monkeypatch.setattr(gemm, "_chosen", {})
+    monkeypatch.setattr(gemm, "measure", lambda: {"ms": {"mkl": 2.0, "onednn": 1.0},
+                                                  "relative_error": {"mkl": 0, "onednn": 0}})
+    rec = gemm.choice()
+    assert rec["path"] == "mkl" and rec["source"] == "fallback"
+    assert "not writable" in caplog.text and "IONOCRAFT_CACHE_DIR" in caplog.text

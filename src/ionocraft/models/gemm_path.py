@@ -266,8 +266,8 @@ def _write_once(path: Path, record: dict[str, Any]) -> dict[str, Any]:
 
 def choice() -> dict[str, Any]:
     """The record of this process's path: {"path", "source", ...} (:func:`chosen_path`);
-    ``source`` is ``"env"``, ``"cache"``, ``"measured"`` or ``"fallback"`` (no usable cache
-    folder: measured, not kept)."""
+    ``source`` is ``"env"``, ``"cache"``, ``"measured"`` or ``"fallback"`` (no writable cache
+    folder: ``mkl``, the one choice every process makes alike without a shared record)."""
     forced = os.environ.get(ENV, "auto").strip().lower() or "auto"
     if forced != "auto":
         if forced not in PATHS:
@@ -294,12 +294,20 @@ def choice() -> dict[str, Any]:
         with torch_threads(1):  # a unit's share in `make run`; the choice holds for any count
             measured = measure()
         new = {"path": decide(measured), "measured": measured, "key": key,
-               "time": time.strftime("%Y-%m-%d %H:%M:%S")}
+               "time": time.strftime("%Y-%m-%d %H:%M:%S"), "id": os.urandom(8).hex()}
         try:
             rec = _write_once(path, new)
-            rec["source"] = "measured" if rec.get("time") == new["time"] else "cache"
-        except OSError:
-            rec = {**new, "source": "fallback"}
+            rec["source"] = "measured" if rec.get("id") == new["id"] else "cache"
+        except OSError as exc:
+            # no shared record, so processes of one run could decide differently: take the
+            # default, which every process takes alike
+            import logging
+
+            logging.getLogger(__name__).warning(
+                "GEMM path cache %s is not writable (%s): planning takes 'mkl' (measured "
+                "fastest here: %r); point IONOCRAFT_CACHE_DIR at a writable folder or set %s",
+                path, exc.strerror or exc, new["path"], ENV)
+            rec = {**new, "path": "mkl", "source": "fallback"}
         if rec.get("path") not in available_paths():
             rec = {**new, "source": "measured"}
     rec["file"] = str(path)
