@@ -123,6 +123,8 @@ def test_the_first_writer_decides_for_every_process(cache):
 
 
 def test_the_kernel_variables_are_part_of_the_key(cache, monkeypatch):
+    for var in gemm.KERNEL_ENV:  # the matrix runs this under some of them
+        monkeypatch.delenv(var, raising=False)
     a = gemm.cache_file()
     monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "AVX2")
     assert gemm.cache_file() != a
