@@ -46,8 +46,7 @@ def _returns_check(dyn_cpu: Any, device: str) -> dict[str, float]:
     from ionocraft.rewards import get_reward
 
     dyn_dev = copy.deepcopy(dyn_cpu)
-    dyn_dev.device = torch.device(device)
-    dyn_dev.net = dyn_dev.net.to(device)
+    dyn_dev.device = torch.device(device)  # the net stays on the CPU; planning weights move
     dyn_dev._params.clear()
     dyn_dev._buffers.clear()
     g = torch.Generator().manual_seed(0)
@@ -124,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     dev_s = time.perf_counter() - t1 if not fallback else cpu_s
     check = _returns_check(on_cpu.dynamics, device)
     same = [bool(a == b) and np.array_equal(on_cpu.flights.states[j][:a + 1],
-                                            on_dev.flights.states[j][:b + 1])
+                                            on_dev.flights.states[j][:b + 1], equal_nan=True)
             for j, (a, b) in enumerate(zip(on_cpu.flights.steps, on_dev.flights.steps,
                                            strict=True))]
     first_diff = []

@@ -41,6 +41,11 @@ def _models(folder: Path, trial: int) -> dict[str, np.ndarray]:
     return load_file(str(folder / "models" / f"trial_{trial}.safetensors"))
 
 
+def _differs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per row: any element differs in its bits' value (NaN equals NaN)."""
+    return (~((x == y) | (np.isnan(x) & np.isnan(y)))).any(axis=1)
+
+
 def _flights(a: Path, b: Path, trial: int) -> list[dict[str, object]]:
     """Robot by robot: identical flight, first step with another action or state."""
     fa = np.load(a / "flights" / f"trial_{trial}.npz")
@@ -50,9 +55,10 @@ def _flights(a: Path, b: Path, trial: int) -> list[dict[str, object]]:
         n = int(min(fa["steps"][r], fb["steps"][r]))
         ca, cb = fa["actions"][r, :n], fb["actions"][r, :n]  # the forces the planner chose
         sa, sb = fa["states"][r, :n + 1], fb["states"][r, :n + 1]
-        other = (ca != cb).any(axis=1)
+        other = _differs(ca, cb)
         first_choice = int(np.argmax(other)) if other.any() else None
-        first_state = int(np.argmax((sa != sb).any(axis=1))) if (sa != sb).any() else None
+        moved = _differs(sa, sb)  # a stop's last state may be non-finite on both sides
+        first_state = int(np.argmax(moved)) if moved.any() else None
         robots.append({"robot": r, "identical": bool(
             fa["steps"][r] == fb["steps"][r] and first_state is None),
             "first_choice_differs": first_choice, "first_state_differs": first_state,
@@ -123,7 +129,9 @@ def paired_replay(folder: Path, trial: int = 1, dtype: str = "bfloat16",
     as the run planned (float32, the run's GEMM path) and as the variant (``dtype``, GEMM path
     ``gemm`` or the same), each planner with the flight's own seeded streams (so both draw
     the same candidates). The first replay must give the recorded forces (checked); the
-    fraction of steps where the variant picks another candidate is the paired measure."""
+    fraction of steps where the variant picks another candidate is the paired measure. The
+    replay runs in this process, with its environment, not side a's ``--env-a``: run the
+    script with side a's kernel variables set (the mismatch count shows when they differ)."""
     import pandas as pd
     import torch
 
@@ -157,8 +165,8 @@ def paired_replay(folder: Path, trial: int = 1, dtype: str = "bfloat16",
             x = fl["states"][alive, t]
             u32 = np.asarray(planners["float32"].plan(x, alive))
             ulow = np.asarray(planners["variant"].plan(x, alive))
-            mismatch += int((u32 != fl["actions"][alive, t]).any(axis=1).sum())
-            differ += int((u32 != ulow).any(axis=1).sum())
+            mismatch += int(_differs(u32, fl["actions"][alive, t]).sum())
+            differ += int(_differs(u32, ulow).sum())
             n_steps += len(alive)
     return {"trial": trial, "run_gemm_path": run_path,
             "variant": {"dtype": dtype, "gemm_path": gemm or run_path}, "robot_steps": n_steps,

@@ -202,4 +202,32 @@ def test_an_unwritable_cache_falls_back_to_the_default_for_every_process(tmp_pat
                                                   "relative_error": {"mkl": 0, "onednn": 0}})
     rec = gemm.choice()
     assert rec["path"] == "mkl" and rec["source"] == "fallback"
-    assert "not writable" in caplog.text and "IONOCRAFT_CACHE_DIR" in caplog.text
+    assert "not usable" in caplog.text and "IONOCRAFT_CACHE_DIR" in caplog.text
+
+
+@pytest.mark.parametrize("content", ["", "{not json", '{"path": "blas"}', "[1, 2]"])
+def test_a_corrupt_or_foreign_cache_record_falls_back_to_the_default(cache, content, caplog):
+    """An empty or unparsable file (a crash mid-write on another filesystem), or one naming a
+    path this build lacks, is not re-decided per process (processes could split): mkl."""
+    target = gemm.cache_file()
+    target.parent.mkdir(parents=True)
+    target.write_text(content)
+    rec = gemm.choice()
+    assert rec == {"path": "mkl", "source": "fallback", "file": str(target)}
+    assert "not usable" in caplog.text
+
+
+def test_robot_workers_follow_the_parents_path(cache, monkeypatch):
+    """A worker takes the path its parent resolved, whatever its own environment says."""
+    monkeypatch.setattr(gemm, "_followed", None)
+    monkeypatch.setenv(gemm.ENV, "mkl")
+    gemm.follow("onednn")
+    assert gemm.choice() == {"path": "onednn", "source": "parent"}
+    with pytest.raises(ValueError, match="unknown GEMM path 'blas'"):
+        gemm.follow("blas")
+
+
+def test_a_network_without_hidden_layers_is_not_sign_folded():
+    params = [torch.randn(1, 10, 6), torch.randn(1, 1, 6)]
+    p = gemm.prepare("onednn", params, "flipped_swish")
+    assert torch.equal(p[0], params[0].transpose(1, 2)) and torch.equal(p[1], params[1][:, 0])

@@ -165,7 +165,8 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
     from ionocraft.models.gemm_path import choice
     from ionocraft.runtime.machine import describe
 
-    gemm = choice()
+    cpu_member_loop = str(config.device) == "cpu" and not config.oracle
+    gemm = choice() if cpu_member_loop else {"path": None, "source": "not used"}
     info: dict[str, Any] = {**describe(), "gemm_path": gemm["path"],
                             "gemm_path_source": gemm["source"],
                             "python": platform.python_version(),

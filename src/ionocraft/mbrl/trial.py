@@ -242,16 +242,19 @@ def merge_trials(parts: Sequence[TrialResult]) -> TrialResult:
                        max(p.train_s for p in parts))
 
 
-def _init_robot_worker(threads: int) -> None:
+def _init_robot_worker(threads: int, gemm_path: str) -> None:
     """A robot worker's start: its threads (:func:`~ionocraft.runtime.executor.init_worker`),
+    the parent's planning GEMM path (so every group plans on the kernels one process would),
     and Ctrl-C left to the parent, which stops the workers itself (one line, no traceback
     per worker)."""
     import signal
 
+    from ionocraft.models import gemm_path as gemm
     from ionocraft.runtime.executor import init_worker
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     init_worker(threads)
+    gemm.follow(gemm_path)
 
 
 def _run_group(config: MBRLConfig, trial: int, data: Sequence[Transitions],
@@ -270,14 +273,14 @@ class RobotPool:
     run the trials of disjoint robot groups side by side (:meth:`run_trial`).
 
     A robot's trial depends only on its own data and seeded streams, and its kernels give it
-    the same bits whichever robots share a call and on any thread count (training on
+    the same bits whichever robots share a call and on 1 or 2 threads (training on
     :data:`~ionocraft.models.train.FIT_THREADS`, lane-invariant activations, planning one
-    member per call), so the merged result is the one-process result to the bit, on any
-    CPU (``tests/test_kernel_paths.py`` and ``tests/test_mbrl.py``, run by ``make
-    test-cpus`` under each kernel path of the host). The processes stop at :meth:`close`
-    (or at the end of a ``with`` block), and at once when a group fails or on Ctrl-C. Fewer
-    threads than workers is allowed (each gets one) but then the workers share cores, with a
-    warning.
+    member per call on the parent's GEMM path), so the merged result is the one-process
+    result to the bit, on any CPU (``tests/test_kernel_paths.py`` and ``tests/test_mbrl.py``,
+    run by ``make test-cpus`` under each kernel path of the host). The processes stop at
+    :meth:`close` (or at the end of a ``with`` block), and at once when a group fails or on
+    Ctrl-C. Fewer threads than workers is allowed (each gets one) but then the workers share
+    cores, with a warning.
     """
 
     def __init__(self, workers: int, threads: int | None = None) -> None:
@@ -285,6 +288,7 @@ class RobotPool:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        from ionocraft.models.gemm_path import chosen_path
         from ionocraft.runtime.threads import requested_threads, share
 
         self.workers = int(workers)
@@ -297,7 +301,7 @@ class RobotPool:
         self._pool = ProcessPoolExecutor(max_workers=self.workers,
                                          mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_init_robot_worker,
-                                         initargs=(self.threads,))
+                                         initargs=(self.threads, chosen_path()))
         self._peaks: dict[int, float] = {}
 
     @property

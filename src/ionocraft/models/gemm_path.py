@@ -17,8 +17,9 @@ float32 arithmetic throughout:
 
 They differ in summation order and in the activation's exp, so predictions agree to float32
 roundoff (relative 1e-6), not to the bit. Each path gives a member the same bits whatever
-other members share the call and on any thread count (``tests/test_kernel_paths.py``), which
-is what keeps robot workers, shards and ``--threads`` bit-identical. MKL picks its kernels by
+other members share the call, and on 1 and 2 threads (``tests/test_kernel_paths.py``, the
+counts this project runs on), which is what keeps robot workers, shards and ``--threads``
+bit-identical. MKL picks its kernels by
 CPU vendor, so on AMD CPUs with AVX-512 its float32 GEMM runs at about half of oneDNN's
 (measured: 86 vs 193 GFLOP/s at 500 x 250 x 250 on one thread of an AMD EPYC with AVX-512).
 
@@ -42,8 +43,10 @@ there is none it times the candidates on one published-profile member forward (N
 3 x 250 flipped swish, interleaved rounds, best of each) and takes the fastest accurate one;
 ``onednn`` must beat ``mkl`` by :data:`MARGIN` to displace it. The first process to write
 the file decides for all (the write is a hard link that fails if another got there first,
-and every process then reads the file), so the processes of one run never take different
-paths. The choice does not depend on the thread count, for the same reason.
+and every process then reads the file), and robot workers take their parent's path
+(:func:`follow`), so the processes of one run never take different paths; a cache record
+that cannot be used (unwritable folder, corrupt file) means ``mkl`` in every process, with a
+warning. The choice does not depend on the thread count, for the same reason.
 """
 
 from __future__ import annotations
@@ -118,7 +121,7 @@ def prepare(path: str, params: Sequence[torch.Tensor], activation: str) -> list[
     if path != "onednn":
         raise ValueError(f"unknown GEMM path {path!r}; choose from {PATHS}")
     n_layers = len(params) // 2
-    flip = activation == "flipped_swish"
+    flip = activation == "flipped_swish" and n_layers > 1  # no hidden layer: nothing to fold
     out = []
     for k in range(n_layers):
         w = params[2 * k].transpose(1, 2)
@@ -250,24 +253,68 @@ def cache_file(key: dict[str, Any] | None = None) -> Path:
 
 
 def _write_once(path: Path, record: dict[str, Any]) -> dict[str, Any]:
-    """Write ``record`` unless the file exists; return what the file holds."""
+    """Write ``record`` unless the file exists; return what the file holds (complete: the
+    file is written and synced under another name, then linked into place)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".gemm.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(record, f, indent=2, sort_keys=True)
     try:
-        os.link(tmp, path)  # fails if another process wrote first: theirs stands
-    except FileExistsError:
-        pass
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f, indent=2, sort_keys=True)
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            os.link(tmp, path)  # fails if another process wrote first: theirs stands
+        except FileExistsError:
+            pass
     finally:
         os.unlink(tmp)
     return dict(json.loads(path.read_text()))
 
 
+def follow(path: str) -> None:
+    """Take ``path`` for the rest of this process, as its parent decided (robot workers:
+    the processes of one run plan on one path whatever their own cache or settings say)."""
+    if path not in PATHS:
+        raise ValueError(f"unknown GEMM path {path!r}; choose from {PATHS}")
+    global _followed
+    _followed = path
+
+
+_followed: str | None = None
+
+
+def _fallback(path: Path, why: Exception) -> dict[str, Any]:
+    """No usable shared record, so the processes of one run could decide differently: take
+    the default, which every process takes alike, and say so."""
+    import logging
+
+    reason = why.strerror if isinstance(why, OSError) and why.strerror else why
+    logging.getLogger(__name__).warning(
+        "GEMM path cache %s is not usable (%s): planning takes 'mkl'; delete the file, point "
+        "IONOCRAFT_CACHE_DIR at a writable folder, or set %s", path, reason, ENV)
+    return {"path": "mkl", "source": "fallback"}
+
+
+def _read_record(path: Path) -> dict[str, Any]:
+    try:
+        rec = dict(json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError) as exc:
+        return _fallback(path, exc)
+    if rec.get("path") not in available_paths():
+        return _fallback(path, ValueError(f"it names path {rec.get('path')!r}, not one of "
+                                          f"{available_paths()}"))
+    rec["source"] = "cache"
+    return rec
+
+
 def choice() -> dict[str, Any]:
     """The record of this process's path: {"path", "source", ...} (:func:`chosen_path`);
-    ``source`` is ``"env"``, ``"cache"``, ``"measured"`` or ``"fallback"`` (no writable cache
-    folder: ``mkl``, the one choice every process makes alike without a shared record)."""
+    ``source`` is ``"parent"`` (:func:`follow`), ``"env"``, ``"cache"``, ``"measured"`` or
+    ``"fallback"`` (no usable cache record -- unwritable folder, unreadable or corrupt file,
+    a path this build lacks: ``mkl``, the one choice every process makes alike without a
+    shared record, with a warning)."""
+    if _followed is not None:
+        return {"path": _followed, "source": "parent"}
     forced = os.environ.get(ENV, "auto").strip().lower() or "auto"
     if forced != "auto":
         if forced not in PATHS:
@@ -283,12 +330,9 @@ def choice() -> dict[str, Any]:
         return _chosen[memo]
     path = cache_file(key)
     rec: dict[str, Any] | None = None
-    try:
-        rec = dict(json.loads(path.read_text()))
-        rec["source"] = "cache"
-    except (OSError, ValueError):
-        rec = None
-    if rec is None or rec.get("path") not in available_paths():
+    if path.exists():
+        rec = _read_record(path)
+    else:
         from ionocraft.runtime.threads import torch_threads
 
         with torch_threads(1):  # a unit's share in `make run`; the choice holds for any count
@@ -298,18 +342,10 @@ def choice() -> dict[str, Any]:
         try:
             rec = _write_once(path, new)
             rec["source"] = "measured" if rec.get("id") == new["id"] else "cache"
-        except OSError as exc:
-            # no shared record, so processes of one run could decide differently: take the
-            # default, which every process takes alike
-            import logging
-
-            logging.getLogger(__name__).warning(
-                "GEMM path cache %s is not writable (%s): planning takes 'mkl' (measured "
-                "fastest here: %r); point IONOCRAFT_CACHE_DIR at a writable folder or set %s",
-                path, exc.strerror or exc, new["path"], ENV)
-            rec = {**new, "path": "mkl", "source": "fallback"}
+        except (OSError, ValueError) as exc:
+            rec = _fallback(path, exc)
         if rec.get("path") not in available_paths():
-            rec = {**new, "source": "measured"}
+            rec = _fallback(path, ValueError(f"it names path {rec.get('path')!r}"))
     rec["file"] = str(path)
     _chosen[memo] = rec
     return rec
