@@ -34,7 +34,7 @@ which computation it covers.
 | claim | promise | what holds it | checked by |
 |---|---|---|---|
 | the same command again, or resumed after `kill -9` | bit-identical on the same machine and software | seeded streams per robot, trial and purpose; atomic checkpoints per trial | `tests/test_reproduce.py`, `tests/test_mbrl.py` |
-| `--robot-workers N`, shards of robots, resuming with another N, `--threads` | bit-identical, on any CPU | a robot's numbers do not depend on which robots share a kernel call, nor on the thread count (below) | tests marked `kernel_paths`, run by `make test-cpus` under `ATEN_CPU_CAPABILITY` default / avx2 / avx512, 1 and 2 threads, MKL held to AVX2 |
+| `--robot-workers N`, shards of robots, resuming with another N, `--threads` (1 and 2 tested) | bit-identical, on any CPU | a robot's numbers do not depend on which robots share a kernel call, nor on the thread count (below); robot workers plan on their parent's GEMM path | tests marked `kernel_paths`, run by `make test-cpus` under `ATEN_CPU_CAPABILITY` default / avx2 / avx512, 1 and 2 threads, MKL held to AVX2 |
 | another ATen CPU capability, GEMM path (`IONOCRAFT_GEMM_PATH`), CPU model or torch version | not bit-identical: one prediction agrees to float32 roundoff (1e-5 relative, tested); a learned run can part wherever a planner's best two candidates are closer than that | -- | `tests/test_gemm_path.py`; the measured tables below |
 | `--planning-dtype bfloat16` | a reduced precision, never a default: predictions to a few 1e-3 | -- | the paired study below |
 
