@@ -100,14 +100,16 @@ def compare(a: Path, b: Path, trials: int = 1) -> dict[str, object]:
 
 
 def against_unit(unit: Path, folder: Path) -> dict[str, object]:
-    """A run folder's trial records against a committed result unit's (``docs/results/...
-    /units/*.json``: computed on another machine, perhaps by an older version): per trial,
+    """A run folder's (or another unit file's) trial records against a committed result
+    unit's (``docs/results/.../units/*.json``: computed on another machine, perhaps by an
+    older version): per trial,
     the robots whose records agree to the bit, and both sides' median yaw rate and crash
     rate."""
     import pandas as pd
 
     theirs = pd.DataFrame(json.loads(unit.read_text())["result"]["trials"])
-    ours = pd.read_csv(folder / "trials.csv")
+    ours = (pd.DataFrame(json.loads(folder.read_text())["result"]["trials"])
+            if folder.suffix == ".json" else pd.read_csv(folder / "trials.csv"))
     cols = [c for c in RECORD_COLUMNS if c != "yaw_rate_deg_s"]  # derived: numpy's last bit
     out = {}
     for t in sorted(set(ours.trial)):

@@ -173,15 +173,18 @@ def build() -> str:
         out.append("Across machines and versions: the committed `learning_curve` unit "
                    "(nominal, seed 0; computed in an earlier session, on that session's "
                    "machine, by the code before these kernels: torch's own sigmoid and "
-                   "softplus, MKL planning) against the same run here (capability DEFAULT "
-                   "vs AVX512 run, side b):")
+                   "softplus, MKL planning) against the same unit run again here "
+                   f"({d.get('folder', '')}; {_machine(d)}). The records part as trials "
+                   "go on: a differing flight is differing training data for the next "
+                   "trial, so the runs diverge like any chaotic pair; the largest gap "
+                   "between their median yaw rates is "
+                   f"{max(abs(r['median_yaw_rate_deg_s'][0] - r['median_yaw_rate_deg_s'][1]) for r in d['records'].values()):.2f} deg/s:")
         out.append("")
-        out.append("| trial | identical records | robots that differ | median yaw rate "
+        out.append("| trial | identical records | median yaw rate "
                    "committed / here, deg/s | crash rate committed / here |")
-        out.append("|---|---|---|---|---|")
+        out.append("|---|---|---|---|")
         for t, r in d["records"].items():
             out.append(f"| {t} | {r['records_identical']} / {r['robots']} | "
-                       f"{', '.join(map(str, r['differing_robots'])) or 'none'} | "
                        f"{r['median_yaw_rate_deg_s'][0]:.2f} / "
                        f"{r['median_yaw_rate_deg_s'][1]:.2f} | {r['crash_rate'][0]:.2f} / "
                        f"{r['crash_rate'][1]:.2f} |")
