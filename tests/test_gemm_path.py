@@ -166,11 +166,16 @@ def test_a_model_keeps_its_path_and_other_dtypes_take_mkl(cache, monkeypatch):
     assert dyn.planning_gemm_path() == "mkl"  # fixed at first use
     dyn.gemm_path, dyn.dtype = None, torch.float64
     assert dyn.planning_gemm_path() == "mkl"  # oneDNN's inner product has no float64
+    dyn.gemm_path, dyn.dtype = "onednn", torch.bfloat16
+    monkeypatch.setattr(gemm, "onednn_bf16_available", lambda: False)
+    assert dyn.planning_gemm_path() == "mkl"  # no bf16 instructions: oneDNN has no primitive
+    assert dyn.gemm_path == "onednn"  # float32 keeps its path
 
 
 @needs_onednn
-def test_bfloat16_planning_takes_the_fused_path_too(cache, monkeypatch):
-    """bf16 on either path: close to float32 at bf16's precision (8 bits of mantissa)."""
+def test_bfloat16_planning_takes_the_fused_path_where_the_cpu_has_bf16(cache, monkeypatch):
+    """bf16 on either path: close to float32 at bf16's precision (8 bits of mantissa). On a
+    CPU without bf16 instructions oneDNN cannot make the bf16 primitive: mkl then."""
     from ionocraft.rewards import get_reward
 
     monkeypatch.setenv(gemm.ENV, "onednn")
@@ -182,7 +187,8 @@ def test_bfloat16_planning_takes_the_fused_path_too(cache, monkeypatch):
     reward = get_reward("sliding_sq")
     f32 = dyn.returns(states, acts, reward)
     dyn.dtype = torch.bfloat16
-    assert dyn.planning_gemm_path() == "onednn"
+    expected = "onednn" if gemm.onednn_bf16_available() else "mkl"
+    assert dyn.planning_gemm_path() == expected
     fused = dyn.returns(states, acts, reward)
     dyn.gemm_path = "mkl"
     plain = dyn.returns(states, acts, reward)

@@ -270,13 +270,15 @@ class LearnedDynamics:
 
     def planning_gemm_path(self) -> str:
         """The path of the CPU member loop: :attr:`gemm_path` if set, else
-        :func:`ionocraft.models.gemm_path.chosen_path` for float32 and bfloat16 (the fused
-        oneDNN path also serves bfloat16: 1.4-1.6x its ``addmm``, measured), ``mkl`` for
-        other dtypes."""
+        :func:`ionocraft.models.gemm_path.chosen_path`, for float32 and for bfloat16 where
+        oneDNN has bf16 kernels (:func:`~ionocraft.models.gemm_path.onednn_bf16_available`;
+        the fused path gives 1.4-1.6x bfloat16's ``addmm``, measured); ``mkl`` for other
+        dtypes and for bfloat16 on CPUs without bf16 instructions."""
+        if not (self.dtype == torch.float32
+                or (self.dtype == torch.bfloat16 and gemm.onednn_bf16_available())):
+            return "mkl"
         if self.gemm_path is None:
-            self.gemm_path = (gemm.chosen_path() if self.dtype in (torch.float32,
-                                                                   torch.bfloat16)
-                              else "mkl")
+            self.gemm_path = gemm.chosen_path()
         return self.gemm_path
 
     def _buffer(self, name: tuple[Any, ...], shape: tuple[int, ...]) -> torch.Tensor:

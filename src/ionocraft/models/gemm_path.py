@@ -111,6 +111,13 @@ def onednn_available() -> bool:
     return precision in ("none", "ieee") and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 
 
+def onednn_bf16_available() -> bool:
+    """Whether the fused oneDNN inner product also runs in bfloat16 here: it needs the
+    CPU's bf16 instructions (avx512_bf16, AVX-512 or AMX; oneDNN cannot make the primitive
+    on an AVX2-only CPU, seen on an AMD EPYC with AVX2)."""
+    return onednn_available() and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 def prepare(path: str, params: Sequence[torch.Tensor], activation: str) -> list[torch.Tensor]:
     """Per-path layout of folded planning weights ``[W_0, b_0, ..., W_L, b_L]`` (W: (M, K,
     K'), b: (M, 1, K')): ``mkl`` keeps them and adds the output weights transposed (MKL's
