@@ -349,6 +349,22 @@ def is_run(run_dir: str | Path) -> bool:
 
 
 # --------------------------------------------------------------------------- discard
+def _refuse_links_out(layout: RunLayout) -> None:
+    """Refuse (:class:`InconsistentRun`) a run folder whose ``flights/``, ``models/`` or
+    ``figures/`` is a symbolic link, or resolves outside the folder: deleting "the run's
+    files" there would delete files in the link's target, outside the run folder."""
+    root = layout.root.resolve()
+    for d in (layout.flights_dir, layout.models_dir, layout.figures_dir):
+        if not (d.is_symlink() or d.exists()):
+            continue
+        target = d.resolve()
+        if d.is_symlink() or not target.is_relative_to(root):
+            raise InconsistentRun(d, f"is a link to {target}, outside the run folder: "
+                                     "deletion does not follow links out of the run folder; "
+                                     "nothing deleted (remove the link, or start the run in "
+                                     "a new folder)")
+
+
 def discard_run(out: str | Path, *, dry_run: bool = False) -> list[Path]:
     """Delete the files a previous run wrote into ``out`` (:meth:`RunLayout.run_files`) and
     return them; the folders ``flights/``, ``models/``, ``figures/`` go too if that leaves
@@ -368,9 +384,11 @@ def discard_run(out: str | Path, *, dry_run: bool = False) -> list[Path]:
     except CorruptFile as exc:
         raise InconsistentRun(layout.config, f"{exc.problem}; the folder is not taken for an "
                                              "ionocraft mbrl run, nothing deleted") from None
+    _refuse_links_out(layout)
     if dry_run:
         return layout.run_files()
     with FolderLock(out, "run folder"):
+        _refuse_links_out(layout)
         files = layout.run_files()
         # config.json last: a stop half-way leaves a folder that is still taken for a run
         for f in sorted(files, key=lambda f: f == layout.config):

@@ -3,7 +3,8 @@
 Each float32-accurate path of :mod:`ionocraft.models.gemm_path` (``mkl``: ``torch.mm``;
 ``onednn``: oneDNN's inner product, ``torch.ops.mkldnn._linear_pointwise``) is timed on the
 same shapes, and, for information only, bfloat16 (``torch.mm`` on bfloat16 tensors, oneDNN's
-bf16 kernels where the CPU has avx512_bf16 or AMX). ``peak_gflops`` is the best rate of the
+bf16 kernels where the CPU has avx512_bf16 or AMX; on other CPUs bfloat16 is emulated at a
+few GFLOP/s, so only the planning shape is timed there). ``peak_gflops`` is the best rate of the
 float32-accurate paths: the yardstick the planning benchmark divides by. Each path's error
 against float64 on the planning shape is reported beside it.
 """
@@ -34,7 +35,10 @@ def gemm_peak(sizes: tuple[tuple[int, int, int], ...] = SHAPES, min_time_s: floa
     for path in paths:
         rows = []
         err = None
-        for m, k, n in sizes:
+        shapes = sizes
+        if path == "bfloat16" and not gemm_path.onednn_bf16_available():
+            shapes = sizes[-1:]  # emulated bf16 (3 GFLOP/s on an AVX2 EPYC): minutes otherwise
+        for m, k, n in shapes:
             dtype = torch.bfloat16 if path == "bfloat16" else torch.float32
             g = torch.Generator(device=device).manual_seed(0)
             a = torch.randn(m, k, device=device, generator=g)
@@ -61,7 +65,8 @@ def gemm_peak(sizes: tuple[tuple[int, int, int], ...] = SHAPES, min_time_s: floa
                 err = ((mm().double() - ref).abs().max() / ref.abs().max()).item()
         accurate = path != "bfloat16" and (err is None or err <= gemm_path.MAX_RELATIVE_ERROR)
         out[path] = {"shapes": rows, "best_gflops": max(r["gflops"] for r in rows),
-                     "relative_error": err, "float32_accurate": accurate}
+                     "relative_error": err, "float32_accurate": accurate,
+                     "emulated": shapes is not sizes}
     exact = {p: v for p, v in out.items() if v["float32_accurate"]}
     peak_path = max(exact, key=lambda p: exact[p]["best_gflops"])
     return {"threads": torch.get_num_threads(), "device": device, "paths": out,

@@ -122,7 +122,9 @@ def run(args: argparse.Namespace) -> int:
         gm = res["gemm"]
         for path, r in gm.get("paths", {}).items():
             err = "" if r["relative_error"] is None else f"error {r['relative_error']:.1e}"
-            kind = "" if r["float32_accurate"] else " (reduced precision)"
+            kind = "" if r["float32_accurate"] else (
+                " (reduced precision, emulated: no bf16 instructions)" if r.get("emulated")
+                else " (reduced precision)")
             t.add_row(f"GEMM, {path}{kind}", f"{r['best_gflops']:.0f} GFLOP/s",
                       f"{gm['threads']} threads", err, "")
         chosen = gm.get("chosen_path") or {}
