@@ -1,7 +1,6 @@
 """Nothing lost, nothing silently wrong, round two (issue 32): one test per finding of the
 second bad-input and fault probe -- the command, and its clear error or preserved files."""
 
-import json
 import shutil
 from pathlib import Path
 
@@ -56,3 +55,135 @@ def test_restart_never_deletes_through_a_link_out_of_the_run_folder(run_dir, tmp
     assert "--restart" in err and "link" in err and "Traceback" not in err
     assert files(outside) == before
     assert files(run) == run_before
+
+
+# --------------------------------------------------------------------------- 2, 3. fit-model
+def _log(rng, t=60):
+    x = np.zeros((t + 1, 12))
+    x[:, 3:6] = np.cumsum(rng.normal(scale=0.01, size=(t + 1, 3)), axis=0)
+    x[:, 9:12] = rng.normal(scale=0.1, size=(t + 1, 3))
+    u = rng.uniform(0, 5e-4, size=(t, 4))
+    return x, u
+
+
+def _npz(path, x, u, **over):
+    arrays = {"states": x, "actions": u, "dt_s": 0.01,
+              "units": np.array(["m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s",
+                                 "rad/s", "rad/s", "rad/s", "N", "N", "N", "N"])}
+    np.savez(path, **{**arrays, **over})
+    return path
+
+
+FIT = ["fit-model", "--epochs", "1", "--hidden", "8", "--layers", "1"]
+
+
+@pytest.mark.parametrize("change, column, hint", [
+    (lambda x, u: u.__setitem__((5, 2), 1e300), "F3", "not physical"),
+    (lambda x, u: x.__setitem__((slice(None), 4), np.degrees(x[:, 4]) + 50), "theta",
+     "degrees in a radian column"),
+    (lambda x, u: u.__setitem__(slice(None), u * 1e3), "F", "mN in a newton column"),
+    (lambda x, u: x.__setitem__((slice(None), 10), x[:, 10] * 3000), "omega_y",
+     "deg/s in a rad/s column"),
+    (lambda x, u: x.__setitem__((slice(None), 3), np.arange(61) * 3.0), "psi",
+     "rate"),
+])
+def test_fit_model_refuses_impossible_values_naming_column_and_unit(tmp_path, capsys, change,
+                                                                    column, hint):
+    from ionocraft.cli import main
+    from ionocraft.models.logs import write_flight_log
+
+    x, u = _log(np.random.default_rng(0))
+    change(x, u)
+    for path in (write_flight_log(tmp_path / "f.csv", x, u, 0.01), _npz(tmp_path / "f.npz",
+                                                                         x, u)):
+        assert main([*FIT, str(path), "--out", str(tmp_path / "fit")]) == 2
+        err = capsys.readouterr().err
+        assert column in err and hint in err and str(path) in err, err
+        assert not (tmp_path / "fit" / "fit_report.json").exists()
+
+
+@pytest.mark.parametrize("states, kind", [("complex", "complex128"), ("strings", "<U")])
+def test_fit_model_refuses_complex_and_string_states(tmp_path, capsys, states, kind):
+    from ionocraft.cli import main
+
+    x, u = _log(np.random.default_rng(1))
+    bad = x + 1j * 1e-3 if states == "complex" else x.astype(str)
+    path = _npz(tmp_path / "f.npz", bad, u)
+    assert main([*FIT, str(path), "--out", str(tmp_path / "fit")]) == 2
+    err = capsys.readouterr().err
+    assert "states" in err and kind in err and "real numbers" in err
+    assert "Traceback" not in err and "Warning" not in err
+
+
+def test_fit_model_on_a_broken_or_misnamed_file_is_a_clear_error(tmp_path, capsys):
+    from ionocraft.cli import main
+
+    x, u = _log(np.random.default_rng(2))
+    whole = _npz(tmp_path / "whole.npz", x, u).read_bytes()
+    (tmp_path / "cut.npz").write_bytes(whole[: len(whole) // 2])
+    np.save(tmp_path / "array.npy", x)
+    (tmp_path / "array.npy").rename(tmp_path / "array.npz")
+    for name in ("cut.npz", "array.npz"):
+        assert main([*FIT, str(tmp_path / name), "--out", str(tmp_path / "fit")]) == 2
+        err = capsys.readouterr().err
+        assert name in err and "npz" in err and "Traceback" not in err, err
+
+
+def test_fit_model_and_demo_refuse_an_empty_out(tmp_path, capsys, monkeypatch):
+    from ionocraft.cli import main
+    from ionocraft.models.logs import write_flight_log
+
+    monkeypatch.chdir(tmp_path)
+    x, u = _log(np.random.default_rng(3))
+    path = write_flight_log(tmp_path / "f.csv", x, u, 0.01)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main([*FIT, str(path), "--out", ""]) == 2
+    assert "empty path" in capsys.readouterr().err
+    assert main(["demo", "--out", ""]) == 2
+    assert "empty path" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_demo_into_an_unwritable_folder_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    """The folder is probed with a real file before the flight (root passes access())."""
+    import ionocraft.runtime.files as files_mod
+    from ionocraft.cli import main
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(files_mod.tempfile, "mkstemp", denied)
+    assert main(["demo", "--out", str(tmp_path / "demo")]) == 2
+    err = capsys.readouterr().err
+    assert "demo output folder" in err and "not writable" in err and "Traceback" not in err
+    assert not (tmp_path / "demo" / "flight.csv").exists()
+
+
+# --------------------------------------------------------------------------- 7. temp files
+def test_the_next_run_removes_temp_files_a_kill_left(run_dir, tmp_path):
+    from ionocraft.runtime.files import LOCK_NAME, FolderLock
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    left = [run / "models" / ".last.json.k3j_x9ab.tmp", run / ".trials.csv.a1b2c3d4.tmp",
+            run / "flights" / ".trial_0.npz.zzzzzzzz.tmp"]
+    for p in left:
+        p.write_bytes(b"half a file")
+    mine = [run / "notes.tmp", run / "models" / ".hidden.tmp"]  # not our writers' names
+    for p in mine:
+        p.write_bytes(b"mine")
+    nested = run / "nested"
+    nested.mkdir()
+    (nested / LOCK_NAME).write_text("")
+    (nested / ".x.json.abcdefgh.tmp").write_bytes(b"another folder's, maybe in use")
+    before = files(run)
+    run_experiment(tiny_mbrl_config(), run, references=["hover"], reference_trials=1,
+                   keep_models="all", resume=True)  # the finished run: nothing to fly
+    assert not any(p.exists() for p in left)
+    assert all(p.exists() for p in mine) and (nested / ".x.json.abcdefgh.tmp").exists()
+    after = files(run)
+    same = {k for k in before if "nested" not in k and k != "run_info.json"}
+    assert {k: after[k] for k in same} == {k: before[k] for k in same}
+    with FolderLock(nested):  # its own lock: now it is cleaned
+        pass
+    assert not (nested / ".x.json.abcdefgh.tmp").exists()

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -37,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
     from ionocraft.env import IonocraftEnv
     from ionocraft.models.logs import write_flight_log
     from ionocraft.report.plots import plot_attitude_loop, plot_euler_angles
+    from ionocraft.runtime.files import check_output_dir
 
+    out = check_output_dir(args.out, "demo output folder")  # before the flight
     env = IonocraftEnv(args.preset, noise_std=0.0)
     obs, _ = env.reset(seed=0)
     hi, lo = 0.5e-3, 0.25e-3
@@ -59,8 +60,6 @@ def run(args: argparse.Namespace) -> int:
         if truncated:
             break
     data = np.array(rows)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     log = write_flight_log(out / "flight.csv", data[:, 1:], np.array(actions).reshape(-1, 4),
                            dt)
     loop = plot_attitude_loop(data[:, 1:], out / "attitude_loop.png", dt_s=dt,

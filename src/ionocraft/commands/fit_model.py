@@ -62,8 +62,10 @@ def run(args: argparse.Namespace) -> int:
 
     from ionocraft.models import save_dynamics
     from ionocraft.models.logs import fit_flight_logs
+    from ionocraft.runtime.files import atomic_write_text, check_output_dir
 
     horizons = _horizons(args.horizons)
+    out = check_output_dir(args.out, "fit-model output folder")  # before the training
     model_over = {k: getattr(args, k) for k in ("hidden", "layers", "ensemble")
                   if getattr(args, k) is not None}
     train_over: dict[str, Any] = {} if args.epochs is None else {"epochs": args.epochs}
@@ -73,14 +75,12 @@ def run(args: argparse.Namespace) -> int:
     fit = fit_flight_logs(args.logs, profile=args.profile, holdout=args.holdout,
                           horizons=horizons, seed=args.seed, model_overrides=model_over,
                           train_overrides=train_over)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     st, js = save_dynamics(fit.dynamics, out / "model",
                            extra={"fit_report": "fit_report.json", "profile": args.profile,
                                   "dt_s": fit.report["dt_s"],
                                   "logs": [lg["path"] for lg in fit.report["logs"]]})
     report = dict(fit.report, model_files=[str(st), str(js)])
-    (out / "fit_report.json").write_text(json.dumps(report, indent=1, allow_nan=True))
+    atomic_write_text(out / "fit_report.json", json.dumps(report, indent=1, allow_nan=True))
     if args.json:
         print(json.dumps(report, indent=1))
         return 0

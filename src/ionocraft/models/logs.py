@@ -167,6 +167,45 @@ def _check_values(path: Path | str, states: NDArray[np.float64],
                              f"{int(bad[0])} (only the last sample may leave forces empty)")
 
 
+PLAUSIBLE: dict[str, tuple[float, str]] = {
+    "m": (1000.0, "mm in a metre column"),
+    "m/s": (100.0, "mm/s in an m/s column"),
+    "rad": (math.pi, "degrees in a radian column"),
+    "rad/s": (200.0, "deg/s in a rad/s column"),
+    "N": (10 * 0.75e-3, "mN in a newton column"),
+}
+"""Largest physical magnitude per unit (after conversion to SI), and the unit mistake a
+larger value most likely is. Position 1 km and velocity 100 m/s are far beyond a 4 cm
+flyer's room; pitch and roll are Z-Y-X Euler angles (|theta| <= pi/2, |phi| <= pi), so a
+value beyond pi is not an angle in radians (yaw is unwrapped and may grow: its step-to-step
+change, as a rate, is checked against the rate bound); 200 rad/s is 32 turns a second;
+forces: ten times the largest thruster force, 0.75 mN (``IonocraftParams.max_force_N``)."""
+
+
+def _check_plausible(path: Path | str, states: NDArray[np.float64],
+                     actions: NDArray[np.float64], dt: float, names: Sequence[str],
+                     si: Sequence[bool], rows: str) -> None:
+    """Refuse values no flight of this robot can have, naming the column, the value, the
+    limit and, for a column given in SI units (``si``), the likely unit mistake
+    (:data:`PLAUSIBLE`)."""
+    cols = [(states[:, i], names[i], STATE_UNITS[i], si[i]) for i in range(N_STATES)
+            if i != 3]
+    cols += [(np.abs(np.diff(states[:, 3])) / dt, f"{names[3]} (its change per step as a "
+              "rate)", "rad/s", si[3])]
+    cols += [(actions[:, j], names[N_STATES + j], ACTION_UNIT, si[N_STATES + j])
+             for j in range(N_ACTIONS)]
+    for col, name, unit, in_si in cols:
+        limit, mistake = PLAUSIBLE[unit]
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(np.abs(col) > limit)
+        if bad.size:
+            k = int(bad[np.argmax(np.abs(col[bad]))])
+            hint = (f"{mistake}? Name the column's unit (see the flight-log schema)"
+                    if in_si else "check the data and its unit")
+            raise _err(path, f"{name}: {col[k]:.4g} {unit} in {rows} {k} is not physical for "
+                             f"this robot (limit {limit:g} {unit}); {hint}")
+
+
 def _unwrap_yaw(states: NDArray[np.float64]) -> NDArray[np.float64]:
     states = states.copy()
     states[:, 3] = np.unwrap(states[:, 3])
@@ -238,24 +277,46 @@ def _read_csv(path: Path) -> FlightLog:
     dt = _check_time(path, t)
     states, actions = data[:, 1:1 + N_STATES], data[:-1, 1 + N_STATES:]
     _check_values(path, states, actions, names, "data row")
-    return FlightLog(_unwrap_yaw(states), actions, dt, t, path)
+    states = _unwrap_yaw(states)
+    _check_plausible(path, states, actions, dt, names, [f == 1.0 for _, f in cols],
+                     "data row")
+    return FlightLog(states, actions, dt, t, path)
 
 
 def _read_npz(path: Path) -> FlightLog:
+    import zipfile
+
     try:
         z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise _err(path, f"not a readable .npz file ({exc})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise _err(path, "not an .npz archive (a single .npy array?); a flight-log .npz "
+                         "is written by numpy.savez with states, actions, dt_s and units")
+
+    def real(name: str) -> NDArray[np.float64]:
+        try:
+            a = np.asarray(z[name])
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise _err(path, f"{name}: cannot be read ({exc})") from None
+        if a.dtype.kind not in "biuf":
+            raise _err(path, f"{name}: holds {a.dtype} values; a flight log holds real "
+                             "numbers (float or integer arrays)")
+        return a.astype(float)
+
     with z:
         missing = [k for k in ("states", "actions", "dt_s", "units") if k not in z.files]
         if missing:
             raise _err(path, f"missing array(s) {', '.join(missing)}; a flight-log .npz "
                              "holds states (T + 1, 12), actions (T, 4), dt_s and units (16,)")
-        states = np.asarray(z["states"], dtype=float)
-        actions = np.asarray(z["actions"], dtype=float)
-        dt_arr = np.asarray(z["dt_s"])
-        units = [str(u) for u in np.asarray(z["units"]).ravel()]
-        t = np.asarray(z["t_s"], dtype=float) if "t_s" in z.files else None
+        states = real("states")
+        actions = real("actions")
+        dt_arr = real("dt_s")
+        try:
+            units = [str(u) for u in np.asarray(z["units"]).ravel()]
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise _err(path, f"units: cannot be read ({exc})") from None
+        t = real("t_s") if "t_s" in z.files else None
     if states.ndim != 2 or states.shape[1] != N_STATES:
         raise _err(path, f"states: expected shape (T + 1, {N_STATES}), got {states.shape}")
     if actions.ndim != 2 or actions.shape[1] != N_ACTIONS:
@@ -286,7 +347,9 @@ def _read_npz(path: Path) -> FlightLog:
         if abs(dt_t - dt) > DT_TOLERANCE * dt:
             raise _err(path, f"dt_s = {dt:g} s but t_s is spaced {dt_t:g} s")
     _check_values(path, states, actions, names, "sample")
-    return FlightLog(_unwrap_yaw(states), actions, dt, t, path)
+    states = _unwrap_yaw(states)
+    _check_plausible(path, states, actions, dt, names, list(f == 1.0), "sample")
+    return FlightLog(states, actions, dt, t, path)
 
 
 def read_flight_log(path: str | Path) -> FlightLog:
@@ -486,6 +549,10 @@ def fit_flight_logs(paths: Sequence[str | Path], *, profile: str = "published",
     gen = torch_seeded(seed)
     dyn, result = train_dynamics([data], model, train, [gen], control_dt_s=dt)
     train_s = time.perf_counter() - t0
+    last = np.asarray(result.epoch_nll[-1] if len(result.epoch_nll) else [0.0], dtype=float)
+    if not np.isfinite(last[~np.isnan(last)]).all() or np.isnan(last).all():
+        raise ValueError(f"training diverged on {', '.join(str(lg.path) for lg in logs)}: the "
+                         "training NLL is not finite (check the logs' values and units)")
     errors = multistep_errors(dyn, [te for _, te in splits], horizons)
     report = {
         "schema_version": SCHEMA_VERSION,
@@ -500,6 +567,10 @@ def fit_flight_logs(paths: Sequence[str | Path], *, profile: str = "published",
         "test_one_step_nll": float(evaluate_nll(dyn, [test])[0]),
         "multistep": errors,
     }
+    if not math.isfinite(report["test_one_step_nll"]):
+        raise ValueError("the fitted model's held-out one-step NLL is not finite (the held-out "
+                         "data lie far outside the training data: check the logs' values "
+                         "and units)")
     return LogFit(dyn, errors, report)
 
 

@@ -30,6 +30,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import socket
 import stat
 import sys
@@ -213,6 +214,30 @@ def temp_names(path: str | Path) -> list[Path]:
                   if p.name in legacy or (p.name.startswith(f".{path.name}.")
                                           and p.name.endswith(".tmp")
                                           and len(p.name) > len(path.name) + 5))
+
+
+_ATOMIC_TMP = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")
+"""The temporary files :func:`atomic_open` makes (``.NAME.XXXXXXXX.tmp``)."""
+
+
+def remove_stale_temp_files(folder: str | Path) -> list[Path]:
+    """Delete the temporary files that writes in ``folder`` left when a process was killed
+    mid-write (:func:`atomic_open`'s ``.NAME.XXXXXXXX.tmp``), in it and its sub-folders, and
+    return them. Called by :class:`FolderLock` once it holds the folder's lock, so no writer
+    of ours is at work there; links are not followed, and a sub-folder with a lock file of
+    its own (another process may hold it) is left alone."""
+    gone: list[Path] = []
+    for root, dirs, names in os.walk(folder, followlinks=False):
+        if root != os.fspath(folder) and LOCK_NAME in names:
+            dirs.clear()
+            continue
+        for name in names:
+            p = Path(root, name)
+            if _ATOMIC_TMP.fullmatch(name) and not p.is_symlink():
+                with contextlib.suppress(OSError):
+                    p.unlink()
+                    gone.append(p)
+    return gone
 
 
 # --------------------------------------------------------------------------- checksums
@@ -457,6 +482,7 @@ class FolderLock:
                 with contextlib.suppress(OSError):
                     os.ftruncate(fd, 0)
                     os.pwrite(fd, (json.dumps(info) + "\n").encode("utf-8"), 0)
+                remove_stale_temp_files(self.folder)
             _held[key] = [fd, 1]
             self._key = key
 
@@ -488,4 +514,4 @@ __all__ = ["LOCK_NAME", "CorruptFile", "FolderLock", "FolderLocked", "OutputPath
            "canonical_json", "check_output_dir", "checksum", "current_umask", "fsync_dir",
            "import_kernels", "is_locked_here", "jsonable", "make_dirs", "read_bytes",
            "read_csv_rows", "read_json", "read_json_object", "read_npz", "read_text",
-           "temp_names"]
+           "remove_stale_temp_files", "temp_names"]
