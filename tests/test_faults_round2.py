@@ -187,3 +187,78 @@ def test_the_next_run_removes_temp_files_a_kill_left(run_dir, tmp_path):
     with FolderLock(nested):  # its own lock: now it is cleaned
         pass
     assert not (nested / ".x.json.abcdefgh.tmp").exists()
+
+
+# --------------------------------------------------------------------------- 7. tables
+def test_ionocraft_report_rewrites_the_tables_byte_for_byte(tmp_path):
+    from ionocraft.cli import main
+    from test_reproduce import LIE_ONLY, SMALL
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL)
+    out = tmp_path / "out"
+    assert main(["reproduce", "--quick", "--out", str(out), "--config", str(cfg),
+                 "--no-progress", *LIE_ONLY]) == 0
+    first = {p.name: p.read_bytes() for p in (out / "tables").glob("*.csv")}
+    assert {"crash_claim.csv", "table2_paper.csv", "stabilised.csv"} <= set(first)
+    assert main(["report", str(out)]) == 0
+    assert {p.name: p.read_bytes() for p in (out / "tables").glob("*.csv")} == first
+
+
+# --------------------------------------------------------------------------- 4, 5. config
+@pytest.mark.parametrize("text, key", [
+    ("[crash_claim]\nnoise_std = [nan]\n", "crash_claim.noise_std[0]: must be a finite"),
+    ("[stabilised]\nnoise_std = nan\n", "stabilised.noise_std: must be a finite"),
+    ("[crash_claim]\neps_s = [nan]\n", "crash_claim.eps_s[0]: must be a finite"),
+    ("[stabilised]\neps_s = [inf]\n", "stabilised.eps_s[0]: must be a finite"),
+    ("[mbrl.base]\nnoise_std = nan\n", "noise_std"),
+])
+def test_non_finite_config_values_are_refused_before_anything_is_written(tmp_path, capsys,
+                                                                         text, key):
+    from ionocraft.cli import main
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    out = tmp_path / "out"
+    assert main(["reproduce", "--quick", "--out", str(out), "--config", str(cfg),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert key in err and "rng" not in err, err
+    assert not out.exists()
+
+
+def test_a_flight_unit_too_big_for_memory_is_refused_before_anything_is_written(tmp_path,
+                                                                                capsys):
+    from ionocraft.cli import main
+
+    cfg = tmp_path / "big.toml"
+    cfg.write_text("[crash_claim]\nrobots = 1000000000000\n")
+    out = tmp_path / "out"
+    assert main(["reproduce", "--quick", "--out", str(out), "--config", str(cfg),
+                 "--no-progress", "--only", "crash_claim"]) == 2
+    err = capsys.readouterr().err
+    assert "crash_claim.robots = 1000000000000" in err and "GiB" in err, err
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------- 3, 6. yaw-limit
+@pytest.mark.parametrize("argv, message", [
+    (["--window", "1e-300"], "--window must be in [0.01, 90) degrees"),
+    (["--window", "nan"], "--window must be in"),
+    (["--noise-flights", "-1"], "--noise-flights must be >= 0, got -1"),
+])
+def test_yaw_limit_refuses_impossible_arguments(capsys, argv, message):
+    from ionocraft.cli import main
+
+    assert main(["yaw-limit", "--collective", "free", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+
+
+def test_yaw_limit_api_refuses_a_negative_flight_count():
+    from ionocraft.control.yaw_limit import yaw_limit
+
+    with pytest.raises(ValueError, match="noise_flights must be an integer >= 0, got -1"):
+        yaw_limit("paper", 20.0, "free", noise_flights=-1)
+    with pytest.raises(ValueError, match=r"window_deg must be in \[0.01, 90\)"):
+        yaw_limit("paper", 1e-300, "free")

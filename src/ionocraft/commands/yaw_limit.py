@@ -70,9 +70,13 @@ def _where(row: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ionocraft.control.yaw_limit import MIN_WINDOW_DEG
+
     for w in args.window:
-        if not 0 < w < 90:
-            raise ValueError(f"--window must be in (0, 90) degrees, got {w}")
+        if not MIN_WINDOW_DEG <= w < 90:
+            raise ValueError(f"--window must be in [{MIN_WINDOW_DEG:g}, 90) degrees, got {w}")
+    if args.noise_flights < 0:
+        raise ValueError(f"--noise-flights must be >= 0, got {args.noise_flights}")
     t0 = time.perf_counter()
     rows = yaw_limit_rows(args.preset, tuple(args.window), tuple(args.collective), args.seed,
                           enforce=tuple(args.enforce), noise_flights=args.noise_flights,

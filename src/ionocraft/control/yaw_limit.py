@@ -1162,13 +1162,19 @@ class YawLimitResult:
         return d
 
 
+MIN_WINDOW_DEG = 0.01
+"""The smallest attitude window (deg): 0.17 mrad, finer than an IMU on this robot resolves;
+far below it the optimiser's scaling underflows (a window of 1e-300 deg divided by zero)."""
+
+
 def _check_inputs(window_deg: Any, collective: str, enforce: str) -> None:
     try:
         w = float(window_deg)
     except (TypeError, ValueError):
         w = float("nan")
-    if isinstance(window_deg, bool) or not (math.isfinite(w) and 0 < w < 90):
-        raise ValueError(f"window_deg must be in (0, 90) degrees, got {window_deg!r}")
+    if isinstance(window_deg, bool) or not (math.isfinite(w) and MIN_WINDOW_DEG <= w < 90):
+        raise ValueError(f"window_deg must be in [{MIN_WINDOW_DEG:g}, 90) degrees, got "
+                         f"{window_deg!r}")
     if collective not in COLLECTIVES:
         raise ValueError(f"unknown collective {collective!r}; choose from {COLLECTIVES}")
     if enforce not in ENFORCE_MODES:
@@ -1262,6 +1268,9 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
         params, (full.lo, full.lo + authority * full.span))
     if starts < 1 or maxiter < 1 or n_periods < 1:
         raise ValueError("starts, maxiter and n_periods must be >= 1")
+    if isinstance(noise_flights, bool) or not isinstance(noise_flights, int | np.integer) or (
+            noise_flights < 0):
+        raise ValueError(f"noise_flights must be an integer >= 0, got {noise_flights!r}")
     n_steps = horizon_s / params.control_dt_s
     if not (horizon_s > 0 and abs(n_steps - round(n_steps)) < 1e-9):
         raise ValueError(f"horizon_s must be a positive multiple of {params.control_dt_s} s")

@@ -65,7 +65,7 @@ def _check_presets(presets: list[str], key: str) -> None:
 
 
 def _check_eps(eps: list[float], key: str) -> None:
-    if not eps or any(e <= 0 for e in eps):
+    if not eps or any(not 0 < e < 1e3 for e in eps):
         raise ConfigError(f"{key}: hold times must be a non-empty list of positive seconds")
 
 
@@ -109,8 +109,9 @@ class CrashClaimConfig:
         _check_presets([self.preset], "crash_claim.preset")
         _check_eps(self.eps_s, "crash_claim.eps_s")
         _check_positive(self.robots, "crash_claim.robots")
-        if any(s < 0 for s in self.noise_std):
-            raise ConfigError("crash_claim.noise_std values must be >= 0")
+        if any(not 0 <= s < 1e3 for s in self.noise_std):
+            raise ConfigError(f"crash_claim.noise_std values must be finite and >= 0, got "
+                              f"{self.noise_std}")
 
 
 @dataclass(frozen=True)
@@ -125,8 +126,9 @@ class StabilisedConfig:
         _check_presets([self.preset], "stabilised.preset")
         _check_eps(self.eps_s, "stabilised.eps_s")
         _check_positive(self.robots, "stabilised.robots")
-        if self.noise_std < 0:
-            raise ConfigError("stabilised.noise_std must be >= 0")
+        if not 0 <= self.noise_std < 1e3:
+            raise ConfigError(f"stabilised.noise_std must be finite and >= 0, got "
+                              f"{self.noise_std}")
 
 
 @dataclass(frozen=True)
@@ -148,9 +150,17 @@ class YawLimitConfig:
 
         _check_presets(self.presets, "yaw_limit.presets")
         _check_presets(self.control_presets, "yaw_limit.control_presets")
-        if any(not 0 < w < 90 for w in self.windows_deg):
-            raise ConfigError(f"yaw_limit.windows_deg must be in (0, 90) degrees, got "
-                              f"{self.windows_deg}")
+        from ionocraft.control.yaw_limit import MIN_WINDOW_DEG
+        from ionocraft.runtime.config import check_number
+
+        if not self.windows_deg or any(not MIN_WINDOW_DEG <= w < 90 for w in self.windows_deg):
+            raise ConfigError(f"yaw_limit.windows_deg must be in [{MIN_WINDOW_DEG:g}, 90) "
+                              f"degrees, got {self.windows_deg}")
+        for key, value, hi in (("starts", self.starts, 1_000), ("maxiter", self.maxiter,
+                                                                100_000),
+                               ("noise_flights", self.noise_flights, 100_000)):
+            check_number(f"yaw_limit.{key}", value, 0 if key == "noise_flights" else 1, hi,
+                         integer=True)
         bad = sorted(set(self.collectives) - set(COLLECTIVES))
         if bad:
             raise ConfigError(f"yaw_limit.collectives: unknown {bad}; choose from "
@@ -401,6 +411,38 @@ def _memory_share(limit_gb: float | None, workers: int | None) -> float | None:
     return limit / 2**30 / max(1, n)
 
 
+def flight_unit_bytes(unit: Unit) -> int | None:
+    """A generous estimate of the peak memory of a crash-claim or stabilised unit (None for
+    other units): all ``robots`` x hold times x 2 controllers fly at once, each keeping its
+    state, force and attitude history at every control step of the preset's ``max_steps``
+    (float64) and the simulator's RK4 work buffers, plus 0.5 GiB for the libraries."""
+    from ionocraft.params import get_preset
+
+    kw = unit.kwargs
+    if not {"robots", "eps_s", "preset"} <= set(kw):
+        return None
+    steps = get_preset(kw["preset"]).max_steps + 1
+    flights = int(kw["robots"]) * len(kw["eps_s"]) * 2
+    return flights * (steps * (12 + 4 + 4) * 8 + 12 * 8 * 8 * 4) + 2**29
+
+
+def _check_flight_unit_memory(unit: Unit, limit_gb: float | None) -> None:
+    """Refuse (ConfigError naming the key) a flight unit that cannot fit in memory
+    (:func:`flight_unit_bytes`, against ``MBRLConfig.memory_limit_bytes``)."""
+    from ionocraft.mbrl import MBRLConfig
+
+    need = flight_unit_bytes(unit)
+    limit = MBRLConfig.memory_limit_bytes(limit_gb)
+    if need is None or not limit or need <= limit:
+        return
+    section = unit.key.split("/")[0]
+    raise ConfigError(f"unit {unit.key}: {section}.robots = {unit.kwargs['robots']} robots x "
+                      f"{len(unit.kwargs['eps_s'])} hold times need about {need / 2**30:.3g} "
+                      f"GiB of memory, more than the {limit / 2**30:.1f} GiB available; use "
+                      "fewer robots, or raise the limit (--memory-limit-gb, "
+                      "IONOCRAFT_MEMORY_LIMIT_GB; 0 = no check)")
+
+
 def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool = False,
               config: str | Path | None = None, executor: str = "local",
               address: str | None = None, show_progress: bool = True,
@@ -476,6 +518,9 @@ def _reproduce(out: str | Path, *, quick: bool, beyond: bool, config: str | Path
                     MBRLConfig.from_dict(u.kwargs["config"]).check_runnable(limit)
                 except ConfigError as exc:
                     raise ConfigError(f"unit {u.key}: {exc}") from None
+        for u in units:
+            if u.key not in stored:
+                _check_flight_unit_memory(u, limit)
     known = {u.key for u in every}
     foreign = [k for k in store.keys() if k not in known]
     ex = make_executor(executor, address, workers, robot_workers)

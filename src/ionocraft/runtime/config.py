@@ -37,6 +37,7 @@ def _typed(value: Any, tp: Any, key: str, parse: bool) -> Any:
     returned as it is; NumPy scalars pass, a nested dataclass must be an instance of it.
     In both, ``int`` rejects booleans and ``float`` accepts integers.
     """
+    import math
     import numbers
 
     origin = get_origin(tp)
@@ -109,6 +110,8 @@ def _typed(value: Any, tp: Any, key: str, parse: bool) -> Any:
     if tp is float:
         if isinstance(value, bools) or not isinstance(value, real):
             raise ConfigError(f"{key}: expected a number, got {_describe(value)}")
+        if parse and not math.isfinite(value):  # TOML's nan and inf
+            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
         return float(value) if parse else value
     if tp is str:
         if not isinstance(value, str):

@@ -78,7 +78,8 @@ def run_units(units: Sequence[Unit], store: UnitStore,
               description: str = "units") -> dict[str, dict[str, Any]]:
     """Run every unit not already completed in ``store``; return all results by key.
 
-    Completed units are skipped (their stored result is returned), so a rerun after an
+    Completed units are skipped (their stored result is returned; a unit run now is
+    returned as read back from the store, so both give the same report), so a rerun after an
     interruption resumes where the last run stopped. The progress bar's time estimate
     weighs units by their ``cost``.
     """
@@ -124,7 +125,9 @@ def run_units(units: Sequence[Unit], store: UnitStore,
             if timing is not None:
                 store.put_timing(unit.key, {**dataclasses.asdict(timing),
                                              "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
-            results[unit.key] = result
+            # as stored (JSON, sorted keys): a report made now is the one `ionocraft report`
+            # makes later from the store, tables byte for byte
+            results[unit.key] = store.get(unit.key, fps[unit.key]) or result
             log.info("completed %s at %s", unit.key, t)
             progress.update(task, completed=base, units=f"{done}/{len(todo)} units",
                             description=f"{description}: {unit.key}")
