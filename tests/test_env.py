@@ -126,12 +126,15 @@ def test_vector_env_autoresets_next_step():
 def test_singular_state_raises_instead_of_nan():
     env = IonocraftEnv("physical", noise_std=0.0, crash_angle_deg=math.inf)
     start = np.zeros(12)
-    start[4] = math.radians(89.99)  # pitch stays here: theta' = cos(phi) w_y - sin(phi) w_z = 0
-    start[11] = 1.0  # yaw rate through W^-1 blows up as 1 / cos(theta)
+    start[4] = math.radians(89.9)  # inside the domain, |pitch| < 89.94 deg ...
+    start[10] = 1.0  # ... pitching up into the singularity (theta' = cos(phi) w_y)
     env.reset(seed=0, options={"state": start})
     with pytest.raises(SimulationError, match="valid domain"):
         for _ in range(100):
             env.step(np.full(4, PHYSICAL.hover_force_N))
+    start[4] = math.radians(89.99)  # a start outside the domain: refused at once
+    with pytest.raises(ValueError, match="outside the model's domain"):
+        env.reset(seed=0, options={"state": start})
 
 
 def test_unknown_options_raise():

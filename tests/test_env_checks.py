@@ -274,8 +274,8 @@ def test_vector_actions_wrong_shape_and_nan_message_is_short():
 
 def _singular_start():
     start = np.zeros(12)
-    start[4] = math.radians(89.99)  # pitch stays near 90 deg while the yaw rate blows up
-    start[11] = 1.0
+    start[4] = math.radians(89.9)  # inside the domain (|pitch| < 89.94 deg), pitching up
+    start[10] = 1.0
     return start
 
 

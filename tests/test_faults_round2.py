@@ -262,3 +262,97 @@ def test_yaw_limit_api_refuses_a_negative_flight_count():
         yaw_limit("paper", 20.0, "free", noise_flights=-1)
     with pytest.raises(ValueError, match=r"window_deg must be in \[0.01, 90\)"):
         yaw_limit("paper", 1e-300, "free")
+
+
+# --------------------------------------------------------------------------- 9. kernel cache
+def test_the_kernel_cache_runs_only_the_source_this_package_generates(tmp_path, monkeypatch,
+                                                                      capsys):
+    """A file swapped in between the write and the import is not what runs: the module is
+    executed from the generated source, the file only gives Numba its cache key."""
+    import os
+
+    from ionocraft import kernels
+
+    marker = tmp_path / "pwned"
+    evil = f"open({str(marker)!r}, 'w').write('x')\n"
+    real_replace = os.replace
+
+    def swap(src, dst):
+        real_replace(src, dst)
+        Path(dst).write_text(evil)  # the attacker's write after ours
+
+    monkeypatch.setenv("IONOCRAFT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(kernels.os, "replace", swap)
+    module = kernels._load_generated()
+    assert not marker.exists()
+    assert hasattr(module, "rhs_lane") and hasattr(module, "stage")
+    assert Path(module.__file__).read_text() == evil  # the file was swapped, and not run
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_a_kernel_cache_others_can_write_is_not_used(tmp_path, monkeypatch, capsys):
+    import os
+
+    from ionocraft import kernels
+
+    cache = tmp_path / "cache"
+    (cache / "kernels").mkdir(parents=True)
+    (cache / "kernels").chmod(0o777)
+    assert "writable by other users" in kernels.cache_problem(cache / "kernels")
+    monkeypatch.setenv("IONOCRAFT_CACHE_DIR", str(cache))
+    module = kernels._load_generated()
+    err = capsys.readouterr().err
+    assert "kernel cache folder" in err and "writable by other users" in err
+    assert not any((cache / "kernels").iterdir())  # nothing written to, or run from, there
+    assert Path(module.__file__).parent != cache / "kernels"
+    (cache / "kernels").chmod(0o700)
+    assert kernels.cache_problem(cache / "kernels") is None
+    link = tmp_path / "link"
+    link.symlink_to(cache / "kernels", target_is_directory=True)
+    assert "link" in kernels.cache_problem(link)
+    if hasattr(os, "getuid") and os.getuid() == 0:  # root can give a folder away
+        os.chown(cache / "kernels", 65534, 65534)
+        assert "belongs to another user" in kernels.cache_problem(cache / "kernels")
+
+
+# --------------------------------------------------------------------------- 8. env domain
+@pytest.mark.parametrize("noise", [None, 0.0])
+@pytest.mark.parametrize("pitch_deg", [89.999, 90.0, -90.0, 270.0])
+def test_the_env_refuses_a_start_outside_its_domain(noise, pitch_deg):
+    import gymnasium as gym
+
+    import ionocraft  # noqa: F401 - registers the env
+
+    kw = {} if noise is None else {"noise_std": noise}
+    env = gym.make("ionocraft/Ionocraft-v0", **kw)
+    x0 = np.zeros(12)
+    x0[4] = np.radians(pitch_deg)
+    with pytest.raises(ValueError, match=r"outside the model's domain \|pitch\| < 89.94 deg"):
+        env.reset(seed=0, options={"state": x0})
+    x0[4] = np.radians(60.0)  # inside the domain, past the 45 deg crash check
+    # a fresh env: gymnasium's passive checker fails on the first step after a first reset
+    # that raised (its reset record stays None)
+    env = gym.make("ionocraft/Ionocraft-v0", **kw)
+    env.reset(seed=0, options={"state": x0})
+    _, _, terminated, _, _ = env.step(env.action_space.sample())
+    assert terminated
+
+
+def test_a_step_that_blows_up_is_an_error_even_when_noise_lands_it_back():
+    """The domain is checked on the integrator's result, before the noise is added (a
+    reset to 89.999 deg once stepped to a finite 89.69 deg under the default noise)."""
+    from ionocraft.params import get_preset
+    from ionocraft.sim import BatchSimulator, SimulationError
+
+    sim = BatchSimulator(get_preset("paper"), noise_std=0.01, rng=np.random.default_rng(0))
+    x0 = np.zeros(12)
+    x0[4] = np.radians(89.9)
+    x0[10] = 50.0  # pitching up fast: through 90 deg within the step
+    sim.reset(x0[None])
+
+    def lands_back(x, index):  # noise that happens to bring the pitch back inside
+        x[:, 4] = np.where(np.isfinite(x[:, 4]), np.radians(89.0), x[:, 4])
+
+    sim._add_noise = lands_back
+    with pytest.raises(SimulationError, match="left the valid domain"):
+        sim.step(np.full((1, 4), 1e-4))

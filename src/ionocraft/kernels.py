@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import ast
 import hashlib
-import importlib.util
 import inspect
 import os
+import stat
 import sys
 import textwrap
+import types
 from pathlib import Path
 from typing import Any
 
@@ -151,8 +152,34 @@ def _cache_dir() -> Path:
     return Path(root) / "kernels"
 
 
+def cache_problem(folder: Path) -> str | None:
+    """Why ``folder`` may not hold code this process runs, or None if it may: the folder,
+    its parent and Numba's ``__pycache__`` in it (pickled index files that Numba loads) must
+    be real folders, not links, owned by this user and writable by no one else -- whoever
+    can write there could otherwise run code in every ionocraft process."""
+    getuid = getattr(os, "getuid", None)
+    for d in (folder.parent, folder, folder / "__pycache__"):
+        try:
+            st = os.lstat(d)
+        except FileNotFoundError:
+            continue
+        if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+            return f"{d} is not a folder (or is a link)"
+        if getuid is not None and st.st_uid != getuid():
+            return f"{d} belongs to another user (uid {st.st_uid})"
+        if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH) and not st.st_mode & stat.S_ISVTX:
+            return f"{d} is writable by other users (mode {stat.S_IMODE(st.st_mode):o})"
+    return None
+
+
 def _load_generated() -> Any:
-    """Write the generated kernel source to a file (so Numba can cache it) and import it."""
+    """Write the generated kernel source to a file (so Numba can cache it) and import it.
+
+    The module is executed from the source generated here, never from what the file holds
+    (the file only gives Numba a path and a time stamp for its cache), and only in a cache
+    folder :func:`cache_problem` accepts; otherwise a private temporary folder is used."""
+    import tempfile
+
     jit = {**_JIT, "cache": True}
     source = _GENERATED_HEADER.format(jit=jit, rhs=lane_rhs_source())
     digest = hashlib.sha256(source.encode()).hexdigest()[:16]
@@ -160,25 +187,25 @@ def _load_generated() -> Any:
     folder = _cache_dir()
     path = folder / f"{name}.py"
     try:
-        if not path.exists() or path.read_text() != source:
-            folder.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        problem = cache_problem(folder)
+        if problem is not None:
+            raise PermissionError(13, f"not a private folder: {problem}")
+        if not path.is_file() or path.is_symlink() or path.read_text() != source:
             tmp = folder / f".{name}.{os.getpid()}.tmp"
             tmp.write_text(source)
             os.replace(tmp, path)
-    except OSError as exc:  # an unwritable cache, or a file where the folder should be
-        import tempfile
-
+    except OSError as exc:  # an unwritable or shared cache, or a file where the folder is
         folder = Path(tempfile.mkdtemp(prefix="ionocraft-kernels-"))
         print(f"ionocraft: warning: kernel cache folder {_cache_dir()} is not usable "
               f"({exc.strerror or exc}); compiling into {folder} instead, not kept: point "
               "IONOCRAFT_CACHE_DIR at a writable folder", file=sys.stderr, flush=True)
         path = folder / f"{name}.py"
         path.write_text(source)
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
+    module = types.ModuleType(name)
+    module.__file__ = str(path)
     sys.modules[name] = module
-    spec.loader.exec_module(module)
+    exec(compile(source, str(path), "exec"), module.__dict__)  # noqa: S102 - our own source
     return module
 
 

@@ -228,6 +228,13 @@ class BatchSimulator:
         s = np.array(states, dtype=float).reshape(self.n, N_STATES)
         if not np.isfinite(s).all():
             raise ValueError("initial states must be finite")
+        out = np.flatnonzero(np.cos(s[:, THETA]) <= SINGULAR_COS)
+        if out.size:
+            raise ValueError(
+                f"initial state of robot(s) {out.tolist()[:10]}: pitch "
+                f"{np.degrees(s[out[0], THETA]):.6g} deg is outside the model's domain "
+                f"|pitch| < {np.degrees(np.arccos(SINGULAR_COS)):.2f} deg (the Euler-angle "
+                "model is singular at 90 deg)")
         self.state = s
         self.steps = 0
         return self.state
@@ -281,12 +288,12 @@ class BatchSimulator:
             packed = (self._packed if self._packed.shape[0] == 1
                       else np.ascontiguousarray(self._packed[idx]))
         advance(x, u, packed, p.dynamics_dt_s, p.substeps, p.integrator, self.backend)
+        valid = _in_domain(x)  # the integrator's result, before noise can hide a blow-up
         if self._any_noise:
             self._add_noise(x, idx)
+            valid &= _in_domain(x)
         if idx is not None:
             self.state[idx] = x
-        with np.errstate(invalid="ignore"):
-            valid = np.isfinite(x).all(axis=1) & (np.cos(x[:, THETA]) > SINGULAR_COS)
         self.last_valid = valid
         if not valid.all() and on_invalid == "raise":
             bad = (np.flatnonzero(~valid) if idx is None else idx[~valid]).tolist()
@@ -298,6 +305,12 @@ class BatchSimulator:
             )
         self.steps += 1
         return self.state if idx is None else x
+
+
+def _in_domain(x: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Per robot: finite state with pitch inside the model's domain (:data:`SINGULAR_COS`)."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(x).all(axis=1) & (np.cos(x[:, THETA]) > SINGULAR_COS)
 
 
 def numba_threads() -> int:
