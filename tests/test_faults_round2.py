@@ -356,3 +356,55 @@ def test_a_step_that_blows_up_is_an_error_even_when_noise_lands_it_back():
     sim._add_noise = lands_back
     with pytest.raises(SimulationError, match="left the valid domain"):
         sim.step(np.full((1, 4), 1e-4))
+
+
+# --------------------------------------------------------------------------- 3. workers
+def _spawned_workers(pid: int) -> list[int]:
+    """Pool worker processes (multiprocessing spawn_main) among ``pid``'s children."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*/children"):
+        for child in task.read_text().split():
+            try:
+                cmd = Path(f"/proc/{child}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"spawn_main" in cmd:
+                out.append(int(child))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_a_killed_robot_worker_is_a_clear_error_and_the_run_resumes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "ionocraft", "mbrl", "--robots", "2", "--trials", "2",
+           "--steps", "40", "--candidates", "16", "--hidden", "8", "--layers", "1",
+           "--epochs", "1", "--references", "hover", "--robot-workers", "2",
+           "--out", str(out)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
+    deadline = time.time() + 120
+    killed = []
+    while time.time() < deadline and proc.poll() is None and not killed:
+        workers = _spawned_workers(proc.pid)
+        if workers:
+            time.sleep(0.5)  # let it start its work
+            for w in workers:
+                os.kill(w, signal.SIGKILL)
+            killed = workers
+        time.sleep(0.05)
+    _, err = proc.communicate(timeout=120)
+    if not killed:
+        pytest.skip("the run finished before a worker could be killed")
+    assert proc.returncode == 1, err
+    assert "worker process" in err and "died" in err and "resume" in err, err
+    assert "Traceback" not in err and "BrokenProcessPool" not in err, err
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert (out / "trials.csv").read_text().count("\n") == 1 + 2 * 3  # trials 0..2, 2 robots

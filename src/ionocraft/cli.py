@@ -235,6 +235,8 @@ def _silence_stdout() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from ionocraft.runtime.executor import WorkerLost
+
     try:
         words = sys.argv[1:] if argv is None else list(argv)
         only = command_in(words, list(_commands())) or ""  # no command: help or an error
@@ -261,6 +263,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"ionocraft {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except WorkerLost as exc:
+        print(f"ionocraft {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         hint = "; run the same command again to resume" if args.command in RESUMABLE else ""
         print(f"ionocraft {args.command}: interrupted{hint}", file=sys.stderr)

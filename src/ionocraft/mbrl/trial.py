@@ -313,6 +313,9 @@ class RobotPool:
                   ) -> TrialResult:
         """:func:`run_trial` for all robots, one robot group per process, merged."""
         from concurrent.futures import FIRST_EXCEPTION, wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        from ionocraft.runtime.executor import worker_lost
 
         shards = robot_shards(config.n_robots, self.workers)
         try:
@@ -320,6 +323,9 @@ class RobotPool:
                                          ids) for ids in shards]
             wait(futures, return_when=FIRST_EXCEPTION)  # a failed group stops the trial now
             done = [f.result() for f in futures]
+        except BrokenProcessPool:
+            self.terminate()
+            raise worker_lost(f"robots of trial {trial}") from None
         except BaseException:
             self.terminate()
             raise

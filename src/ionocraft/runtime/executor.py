@@ -127,6 +127,16 @@ def init_worker(threads: int) -> None:
     policy.apply(threads, force=True)
 
 
+class WorkerLost(RuntimeError):
+    """A worker process died (killed, or out of memory) while it ran a unit or a robot
+    group; what finished before is saved, so the same command resumes."""
+
+
+def worker_lost(what: str) -> WorkerLost:
+    return WorkerLost(f"a worker process running {what} died (killed, or out of memory); the "
+                      "work finished before it is saved: run the same command again to resume")
+
+
 def terminate_pool(pool: Any) -> None:
     """Stop a ``ProcessPoolExecutor``'s processes now and cancel what is queued (an error or
     Ctrl-C; the work resumes from its checkpoints)."""
@@ -171,6 +181,7 @@ class ProcessExecutor:
     def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
         import multiprocessing
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        from concurrent.futures.process import BrokenProcessPool
 
         ordered = sorted(jobs, key=lambda job: -job[0].cost)
         if not ordered:
@@ -187,7 +198,10 @@ class ProcessExecutor:
                 # the finished ones first, so that a failure beside them loses none
                 for fut in sorted(done, key=lambda f: f.exception() is not None):
                     unit = pending.pop(fut)
-                    result, self.timings[unit.key] = fut.result()
+                    try:
+                        result, self.timings[unit.key] = fut.result()
+                    except BrokenProcessPool:
+                        raise worker_lost(f"unit {unit.key}") from None
                     yield unit, result
         except BaseException:
             self._terminate()
