@@ -408,3 +408,31 @@ def test_a_killed_robot_worker_is_a_clear_error_and_the_run_resumes(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert again.returncode == 0, again.stderr
     assert (out / "trials.csv").read_text().count("\n") == 1 + 2 * 3  # trials 0..2, 2 robots
+
+
+# --------------------------------------------------------------------------- 6. rc 0, nothing
+def test_a_users_mbrl_runs_merge_with_the_packaged_ones_by_name(tmp_path):
+    from ionocraft.experiments.reproduce import load_config
+
+    packaged = [r.name for r in load_config().mbrl.runs]
+    assert len(packaged) > 10 and "learning_curve" in packaged
+    cfg = tmp_path / "mine.toml"
+    cfg.write_text("[[mbrl.runs]]\nname = 'my_run'\nseeds = [7]\n"
+                   "[[mbrl.runs]]\nname = 'learning_curve'\nseeds = [4]\n")
+    runs = {r.name: r for r in load_config(path=cfg).mbrl.runs}
+    assert set(runs) == set(packaged) | {"my_run"}
+    assert runs["learning_curve"].seeds == [4] and runs["my_run"].seeds == [7]
+    assert runs["learning_curve"].conditions == ["nominal"]  # replaced whole, not merged
+
+
+def test_report_and_replot_on_empty_folders_are_errors(tmp_path, capsys):
+    from ionocraft.cli import main
+
+    (tmp_path / "res" / "units").mkdir(parents=True)
+    assert main(["report", str(tmp_path / "res")]) == 2
+    assert "holds no unit results" in capsys.readouterr().err
+    assert not (tmp_path / "res" / "report.md").exists()
+    (tmp_path / "empty").mkdir()
+    assert main(["mbrl", "--replot", str(tmp_path / "empty")]) == 2
+    assert "holds no MBRL run" in capsys.readouterr().err
+    assert not (tmp_path / "empty" / "figures").exists()

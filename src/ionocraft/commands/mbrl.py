@@ -276,9 +276,18 @@ def run(args: argparse.Namespace) -> int:
     console = Console()
     if args.replot:
         dirs = [Path(d) for d in args.replot]
+        from ionocraft.runs import is_run
+
         for d in dirs:
             if not d.is_dir():
                 raise FileNotFoundError(f"--replot: {d or '(empty path)'} is not a folder")
+            if not is_run(d):
+                raise FileNotFoundError(f"--replot: {d} holds no MBRL run (no config.json); "
+                                        "give a folder that `ionocraft mbrl --out` wrote")
+            trials = RunLayout(d).trials
+            if not trials.is_file() or len(trials.read_bytes().strip().splitlines()) < 2:
+                raise ValueError(f"--replot: {d} holds no finished trial yet ({trials.name} "
+                                 "has no rows): nothing to plot")
         fig_dir = RunLayout(dirs[0]).figures_dir
         check_output_dir(fig_dir, "--replot figures folder")
         figs = plot_run(dirs, fig_dir)

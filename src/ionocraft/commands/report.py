@@ -26,6 +26,9 @@ def run(args: argparse.Namespace) -> int:
     if not (out / "units").is_dir():
         raise FileNotFoundError(f"{out} holds no results (no units/ folder); run "
                                 "`ionocraft reproduce --out` first")
+    if not any((out / "units").glob("*.json")):
+        raise FileNotFoundError(f"{out / 'units'} holds no unit results: nothing to report; "
+                                "run `ionocraft reproduce --out` first")
     md = write_report(out)
     print(f"wrote {md} and {out / 'report.html'}")
     return 0

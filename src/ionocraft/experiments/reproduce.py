@@ -313,7 +313,11 @@ def default_config_text() -> str:
 def load_config(quick: bool = False, path: str | Path | None = None,
                 beyond: bool = False) -> ReproduceConfig:
     """Packaged defaults, then ``[quick]`` if asked, then the user's file on top;
-    ``beyond=True`` switches the beyond-the-paper units on (as ``beyond = true`` does)."""
+    ``beyond=True`` switches the beyond-the-paper units on (as ``beyond = true`` does).
+
+    Tables merge key by key. ``[[mbrl.runs]]`` merge by name: a user's run replaces the
+    packaged run of its name (whole), a new name is added, the other packaged runs stay
+    (``--only`` picks which run)."""
     import tomllib
 
     data = tomllib.loads(default_config_text())
@@ -323,7 +327,12 @@ def load_config(quick: bool = False, path: str | Path | None = None,
     if quick:
         data = deep_merge(data, data.get("quick", {}))
         data = deep_merge(data, user.get("quick", {}))
+    packaged = data.get("mbrl", {}).get("runs", [])
     data = deep_merge(data, user)
+    mine = user.get("mbrl", {}).get("runs") if isinstance(user.get("mbrl"), dict) else None
+    if isinstance(mine, list) and all(isinstance(r, dict) for r in mine):
+        names = {r.get("name") for r in mine}
+        data["mbrl"]["runs"] = [r for r in packaged if r.get("name") not in names] + mine
     data.pop("quick", None)
     if beyond:
         data["beyond"] = True
