@@ -554,6 +554,7 @@ def fit_flight_logs(paths: Sequence[str | Path], *, profile: str = "published",
         raise ValueError(f"training diverged on {', '.join(str(lg.path) for lg in logs)}: the "
                          "training NLL is not finite (check the logs' values and units)")
     errors = multistep_errors(dyn, [te for _, te in splits], horizons)
+    test_nll = float(evaluate_nll(dyn, [test])[0])
     report = {
         "schema_version": SCHEMA_VERSION,
         "logs": [{"path": str(lg.path), "transitions": lg.n_transitions,
@@ -564,10 +565,10 @@ def fit_flight_logs(paths: Sequence[str | Path], *, profile: str = "published",
         "holdout": holdout, "seed": int(seed), "train_s": train_s,
         "train_nll_last_epoch": (float(np.nanmean(result.epoch_nll[-1]))
                                  if len(result.epoch_nll) else None),
-        "test_one_step_nll": float(evaluate_nll(dyn, [test])[0]),
+        "test_one_step_nll": test_nll,
         "multistep": errors,
     }
-    if not math.isfinite(report["test_one_step_nll"]):
+    if not math.isfinite(test_nll):
         raise ValueError("the fitted model's held-out one-step NLL is not finite (the held-out "
                          "data lie far outside the training data: check the logs' values "
                          "and units)")
