@@ -436,3 +436,36 @@ def test_report_and_replot_on_empty_folders_are_errors(tmp_path, capsys):
     assert main(["mbrl", "--replot", str(tmp_path / "empty")]) == 2
     assert "holds no MBRL run" in capsys.readouterr().err
     assert not (tmp_path / "empty" / "figures").exists()
+
+
+def test_an_edited_number_in_a_finished_runs_tables_is_found(tmp_path, capsys):
+    """The flights file of each trial (and reference) holds a digest of its table rows,
+    written before the table: resume, report and --replot compare (issue 32.6)."""
+    from ionocraft.cli import main
+    from ionocraft.runs import read_trials
+
+    out = tmp_path / "run"
+    cli = ["mbrl", "--robots", "2", "--trials", "1", "--steps", "20", "--candidates", "8",
+           "--horizon", "2", "--hidden", "8", "--layers", "1", "--epochs", "1",
+           "--references", "hover", "--out", str(out)]
+    assert main(cli) == 0
+    assert len(read_trials(out)) == 4  # trials 0, 1 x 2 robots: the digests agree
+    assert main(cli) == 0  # the finished run resumes: nothing to fly, nothing differs
+    for table in ("trials.csv", "references.csv"):
+        path = out / table
+        original = path.read_text()
+        lines = original.splitlines(keepends=True)
+        cells = lines[2].split(",")
+        i = lines[0].split(",").index("steps")
+        cells[i] = str(int(cells[i]) + 0)  # the same number: still agrees
+        i = lines[0].split(",").index("psi_end_deg")
+        cells[i] = str(float(cells[i]) + 1.0)  # one number changed by hand
+        path.write_text("".join([*lines[:2], ",".join(cells), *lines[3:]]))
+        assert main(cli) == 2
+        err = capsys.readouterr().err
+        assert table in err and "edited or damaged" in err, err
+        if table == "trials.csv":
+            assert main(["mbrl", "--replot", str(out)]) == 2
+            assert "edited or damaged" in capsys.readouterr().err
+        path.write_text(original)
+    assert main(cli) == 0

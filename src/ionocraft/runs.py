@@ -171,9 +171,8 @@ class RunLayout:
 
 
 # --------------------------------------------------------------------------- tables
-def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:
-    """Write dict rows as CSV (columns: union of keys, first-seen order), atomically."""
-    path = Path(path)
+def csv_text(rows: Sequence[dict[str, Any]]) -> str:
+    """Dict rows as CSV text (columns: union of keys, first-seen order; floats by repr)."""
     cols: list[str] = []
     for r in rows:
         for k in r:
@@ -184,8 +183,55 @@ def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:
     w.writeheader()
     for r in rows:
         w.writerow({k: _fmt(r.get(k, "")) for k in cols})
-    atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:
+    """Write dict rows as CSV (:func:`csv_text`), atomically."""
+    path = Path(path)
+    atomic_write_text(path, csv_text(rows))
     return path
+
+
+def _cells_digest(rows: Any) -> str:
+    """sha256 of table rows as their cells' text, empty cells and column order left out."""
+    import hashlib
+
+    from ionocraft.runtime.files import canonical_json
+
+    cells = [{k: v for k, v in r.items() if v not in ("", None)} for r in rows]
+    return "sha256:" + hashlib.sha256(canonical_json(cells).encode()).hexdigest()
+
+
+def rows_digest(rows: Sequence[dict[str, Any]]) -> str:
+    """The digest of ``rows`` as :func:`write_csv` writes them; a run stores it in the flights
+    file it writes before the table, and :func:`check_rows_digest` compares the table's
+    rows with it (an edited or damaged table is found)."""
+    return _cells_digest(csv.DictReader(io.StringIO(csv_text(rows))))
+
+
+def check_rows_digest(table: Path, column: str, value: Any, flights: Path) -> None:
+    """The rows of ``table`` with ``column == value`` against the digest stored in the flights
+    file ``flights`` (files written before digests existed, or rows not yet written: not
+    checked); a difference raises :class:`InconsistentRun` naming the table."""
+    import zipfile
+
+    try:
+        with np.load(flights, allow_pickle=False) as z:
+            if ROWS_DIGEST not in z.files:
+                return
+            stored = str(z[ROWS_DIGEST])
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return  # a damaged flights file is reported by its own reader
+    rows = [r for r in read_csv_rows(table) if r.get(column) == str(value)]
+    if rows and _cells_digest(rows) != stored:
+        raise InconsistentRun(table, f"its rows of {column} {value} are not those the run wrote "
+                                     f"(checksum in {flights.name}): the table was edited or "
+                                     "damaged; restore it or start over (--restart)")
+
+
+ROWS_DIGEST = "rows_sha256"
+"""The flights-file entry holding :func:`rows_digest` of the table rows of those flights."""
 
 
 def _fmt(v: Any) -> Any:
@@ -216,8 +262,15 @@ def _parse(v: str) -> Any:
 
 
 def read_trials(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The rows of a run folder's trials.csv; [] while there is none (or it is empty)."""
-    return _read_if_written(RunLayout(Path(run_dir)).trials)
+    """The rows of a run folder's trials.csv; [] while there is none (or it is empty). Each
+    trial's rows are checked against the digest in its flights file
+    (:func:`check_rows_digest`)."""
+    layout = RunLayout(Path(run_dir))
+    rows = _read_if_written(layout.trials)
+    for t in sorted({int(r["trial"]) for r in rows if isinstance(r.get("trial"), int)}):
+        if layout.trial_flights(t).is_file():
+            check_rows_digest(layout.trials, "trial", t, layout.trial_flights(t))
+    return rows
 
 
 def read_references(run_dir: str | Path) -> list[dict[str, Any]]:
@@ -230,8 +283,12 @@ def _read_if_written(path: Path) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- flights
-def _save_npz(path: Path, flights: Flights) -> None:
+def _save_npz(path: Path, flights: Flights, rows: Sequence[dict[str, Any]] | None = None
+              ) -> None:
+    """``flights`` to ``path``, with :func:`rows_digest` of their table ``rows`` if given."""
     arrays: dict[str, Any] = flights.to_arrays()
+    if rows is not None:
+        arrays[ROWS_DIGEST] = np.array(rows_digest(rows))
     with atomic_open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
 
@@ -462,7 +519,8 @@ def beyond_run_names(out: str | Path) -> set[str]:
 
 
 __all__ = ["CONFIG_KEYS", "REFERENCE_COLUMNS", "REPRODUCE_CONFIG", "RUN_META", "TRIAL_COLUMNS",
-           "InconsistentRun", "RunLayout", "beyond_run_names", "discard_run", "is_run",
+           "ROWS_DIGEST", "InconsistentRun", "RunLayout", "check_rows_digest", "csv_text",
+           "rows_digest", "beyond_run_names", "discard_run", "is_run",
            "load_config", "load_flights", "load_trial_flights", "read_csv", "read_references",
            "read_run_config", "read_run_meta", "read_trials", "run_is_quick", "run_settings",
            "write_csv", "write_run_meta"]

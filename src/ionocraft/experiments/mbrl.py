@@ -54,6 +54,7 @@ from ionocraft.runs import (
     InconsistentRun,
     RunLayout,
     _save_npz,
+    check_rows_digest,
     discard_run,
     load_config,
     load_flights,
@@ -184,11 +185,11 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
         trials = range(1, (oracle_trials if kind in ("oracle", "level") else k_ref) + 1)
         recs, fls = run_reference(kind, config, list(trials))
         ref_records += recs
-        _save_npz(layout.reference_flights(kind), fls[0])
+        _save_npz(layout.reference_flights(kind), fls[0], recs)
         if kind == "lie_bracket":  # the paper's "ideal" line: no noise
             recs0, fls0 = run_reference(kind, config, [1], noise=False)
             ref_records += recs0
-            _save_npz(layout.reference_flights(f"{kind}_noise_free"), fls0[0])
+            _save_npz(layout.reference_flights(f"{kind}_noise_free"), fls0[0], recs0)
         info["wall_s"][f"ref_{kind}"] = time.perf_counter() - t0
         write_csv(layout.references, ref_records)
         _atomic_write(layout.run_info, json.dumps(info, indent=2))
@@ -199,7 +200,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
     t_start = time.perf_counter()
 
     def on_trial(res: TrialResult, run: MBRLRun) -> None:
-        _save_npz(layout.trial_flights(res.trial), res.flights)
+        _save_npz(layout.trial_flights(res.trial), res.flights, res.records)
         if res.dynamics is not None and keep_models != "none":
             name = f"trial_{res.trial}" if keep_models == "all" else "last"
             save_dynamics(res.dynamics, layout.model(name), extra={"trial": res.trial})
@@ -318,6 +319,8 @@ def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) ->
                                                      "(--restart)")
         _check_against_flights(layout.references, [r for r in rows if int(r["trial"]) == 1],
                                layout.reference_flights(ctrl), config)
+        check_rows_digest(layout.references, "controller", ctrl,
+                          layout.reference_flights(ctrl))
     for kind in full_config["references"]:
         if kind == "lie_bracket" and (kind in by_ref) != (f"{kind}_noise_free" in by_ref):
             raise InconsistentRun(layout.references, "holds only one of lie_bracket and "
@@ -343,6 +346,7 @@ def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) ->
                                                  "start over (--restart)")
         flights.append(_check_against_flights(layout.trials, by_trial[t],
                                               layout.trial_flights(t), config))
+        check_rows_digest(layout.trials, "trial", t, layout.trial_flights(t))
     if not flights:
         return None, refs
     drop = config.train.drop_final_transition
