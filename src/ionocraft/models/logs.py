@@ -31,7 +31,10 @@ order, ``actions`` (T, 4), ``dt_s`` (scalar), ``units`` (16,) strings -- the uni
 :func:`load_flight_log` reads either into :class:`~ionocraft.models.Transitions`;
 :func:`read_flight_log` keeps the flight (:class:`FlightLog`); :func:`write_flight_log`
 writes one (``ionocraft demo`` writes its ``flight.csv`` with it). Every problem raises
-:class:`FlightLogError` naming the file, and the column or row where there is one.
+:class:`FlightLogError` naming the file, and the column or row where there is one -- also a
+value no flight of this robot can have (:data:`PLAUSIBLE`: e.g. a pitch beyond pi "rad" is
+likely degrees in a radian column, a force above 7.5 mN "N" likely millinewtons), and arrays
+that are not real numbers (complex, strings).
 
 :func:`fit_flight_logs` trains a model of a profile on logs and scores it on each log's
 newest part with open-loop multi-step rollouts (:func:`multistep_errors`); this is
