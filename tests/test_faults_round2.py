@@ -469,3 +469,21 @@ def test_an_edited_number_in_a_finished_runs_tables_is_found(tmp_path, capsys):
             assert "edited or damaged" in capsys.readouterr().err
         path.write_text(original)
     assert main(cli) == 0
+
+
+def test_resuming_is_said_only_after_the_folder_was_checked(tmp_path, capsys):
+    """A configuration mismatch is refused without "resuming the run" printed before it
+    (issue 31's console finding); a real resume says it, with the trials done."""
+    from ionocraft.cli import main
+
+    out = tmp_path / "run"
+    cli = ["mbrl", "--robots", "2", "--trials", "1", "--steps", "20", "--candidates", "8",
+           "--horizon", "2", "--hidden", "8", "--layers", "1", "--epochs", "1",
+           "--references", "hover", "--out", str(out)]
+    assert main(cli) == 0
+    capsys.readouterr()
+    assert main([*cli[:-2], "--steps", "21", "--out", str(out)]) == 2
+    res = capsys.readouterr()
+    assert "different configuration" in res.err and "resuming the run" not in res.out + res.err
+    assert main(cli) == 0
+    assert "resuming the run in" in capsys.readouterr().out

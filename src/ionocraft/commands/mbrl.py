@@ -317,6 +317,10 @@ def run(args: argparse.Namespace) -> int:
                   f"{config.reward}, seed {config.seed} -> {out}")
 
     def progress(event: str, info: dict[str, Any]) -> None:
+        if event == "resume":  # after the folder's configuration and files were checked
+            console.print(f"resuming the run in {info['out']} ({info['trials_done']} trial(s) "
+                          "done; --restart to start over)")
+            return
         if event == "reference":
             for s in info["summary"]:
                 console.print(f"reference {s['controller']:>22s}: median yaw rate "
@@ -339,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
     unknown = sorted(set(refs) - set(REFERENCES))
     if unknown:  # checked before --restart deletes anything
         raise ValueError(f"unknown reference(s) {unknown}; choose from {list(REFERENCES)}")
-    from ionocraft.runs import InconsistentRun, discard_run, is_run
+    from ionocraft.runs import InconsistentRun, discard_run
 
     def restart_error(exc: InconsistentRun) -> InconsistentRun:
         return InconsistentRun(f"--restart: {exc}")
@@ -354,8 +358,6 @@ def run(args: argparse.Namespace) -> int:
             gone = discard_run(out)
             if gone:
                 console.print(f"--restart: deleted {len(gone)} files of the earlier run")
-        elif is_run(out):
-            console.print(f"resuming the run in {out} (--restart to start over)")
         run_experiment(config, out, references=refs, keep_models=args.keep_models,
                        progress=progress, resume=not args.restart,
                        memory_limit_gb=args.memory_limit_gb, robot_workers=workers)

@@ -96,7 +96,8 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
         oracle_trials: flights per robot of the oracle MPC and of ``level`` (they plan with
             the simulator), >= 1.
         keep_models: ``"all"`` (every trial's model), ``"last"`` or ``"none"``.
-        progress: ``progress(event, info)`` callback (events ``reference``, ``trial``).
+        progress: ``progress(event, info)`` callback (events ``resume`` -- a run in ``out``
+            checked and continued, ``reference``, ``trial``).
         resume: continue a run that was interrupted in ``out``: references already in
             ``references.csv`` and trials already in ``trials.csv`` (with their flights) are
             kept, the rest is run. Every trial depends only on the flights before it and on
@@ -160,6 +161,9 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
                              "folder, or start over (CLI: --restart; API: resume=False)")
         read_run_config(out)  # its whole shape
         start, done_refs = _resume_state(config, out, full_config)
+        if progress:
+            progress("resume", {"out": str(out), "trials_done": len(start.flights)
+                                if start is not None else 0})
     _atomic_write(layout.config, json.dumps(full_config, indent=2, sort_keys=True))
     import torch
 
