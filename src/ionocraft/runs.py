@@ -31,8 +31,6 @@ torch, so it is imported where it is needed: reading tables and metadata stays l
 
 from __future__ import annotations
 
-import csv
-import io
 import re
 import time
 from collections.abc import Sequence
@@ -48,13 +46,20 @@ from ionocraft.runtime.files import (
     FolderLock,
     atomic_open,
     atomic_write_json,
-    atomic_write_text,
     check_output_dir,
     read_csv_rows,
     read_json,
     read_json_object,
     read_npz,
     read_text,
+)
+from ionocraft.runtime.tables import (  # the tables' home; re-exported for their readers
+    ROWS_DIGEST,
+    cells_digest,
+    csv_text,
+    read_csv,
+    rows_digest,
+    write_csv,
 )
 
 if TYPE_CHECKING:
@@ -171,45 +176,6 @@ class RunLayout:
 
 
 # --------------------------------------------------------------------------- tables
-def csv_text(rows: Sequence[dict[str, Any]]) -> str:
-    """Dict rows as CSV text (columns: union of keys, first-seen order; floats by repr)."""
-    cols: list[str] = []
-    for r in rows:
-        for k in r:
-            if k not in cols:
-                cols.append(k)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: _fmt(r.get(k, "")) for k in cols})
-    return buf.getvalue()
-
-
-def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:
-    """Write dict rows as CSV (:func:`csv_text`), atomically."""
-    path = Path(path)
-    atomic_write_text(path, csv_text(rows))
-    return path
-
-
-def _cells_digest(rows: Any) -> str:
-    """sha256 of table rows as their cells' text, empty cells and column order left out."""
-    import hashlib
-
-    from ionocraft.runtime.files import canonical_json
-
-    cells = [{k: v for k, v in r.items() if v not in ("", None)} for r in rows]
-    return "sha256:" + hashlib.sha256(canonical_json(cells).encode()).hexdigest()
-
-
-def rows_digest(rows: Sequence[dict[str, Any]]) -> str:
-    """The digest of ``rows`` as :func:`write_csv` writes them; a run stores it in the flights
-    file it writes before the table, and :func:`check_rows_digest` compares the table's
-    rows with it (an edited or damaged table is found)."""
-    return _cells_digest(csv.DictReader(io.StringIO(csv_text(rows))))
-
-
 def check_rows_digest(table: Path, column: str, value: Any, flights: Path) -> None:
     """The rows of ``table`` with ``column == value`` against the digest stored in the flights
     file ``flights`` (files written before digests existed, or rows not yet written: not
@@ -224,41 +190,10 @@ def check_rows_digest(table: Path, column: str, value: Any, flights: Path) -> No
     except (OSError, ValueError, EOFError, zipfile.BadZipFile):
         return  # a damaged flights file is reported by its own reader
     rows = [r for r in read_csv_rows(table) if r.get(column) == str(value)]
-    if rows and _cells_digest(rows) != stored:
+    if rows and cells_digest(rows) != stored:
         raise InconsistentRun(table, f"its rows of {column} {value} are not those the run wrote "
                                      f"(checksum in {flights.name}): the table was edited or "
                                      "damaged; restore it or start over (--restart)")
-
-
-ROWS_DIGEST = "rows_sha256"
-"""The flights-file entry holding :func:`rows_digest` of the table rows of those flights."""
-
-
-def _fmt(v: Any) -> Any:
-    if isinstance(v, float):
-        return repr(v)
-    return v
-
-
-def read_csv(path: str | Path, required: Sequence[str] = ()) -> list[dict[str, Any]]:
-    """Rows of a CSV written by :func:`write_csv`, numbers and booleans parsed. A file cut
-    mid-row, garbled, non-UTF-8 or lacking the ``required`` columns raises
-    :class:`~ionocraft.runtime.files.CorruptFile` naming it."""
-    return [{k: _parse(v) for k, v in row.items()}
-            for row in read_csv_rows(path, tuple(required))]
-
-
-def _parse(v: str) -> Any:
-    if v in ("True", "False"):
-        return v == "True"
-    try:
-        return int(v)
-    except ValueError:
-        pass
-    try:
-        return float(v)
-    except ValueError:
-        return v
 
 
 def read_trials(run_dir: str | Path) -> list[dict[str, Any]]:
