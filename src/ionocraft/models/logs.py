@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ionocraft.models.data import Transitions
-from ionocraft.params import N_ACTIONS, N_STATES, STATE_NAMES
+from ionocraft.params import N_ACTIONS, N_STATES, STATE_NAMES, IonocraftParams
 from ionocraft.seeding import torch_seeded
 
 SCHEMA_VERSION = 1
@@ -175,7 +175,7 @@ PLAUSIBLE: dict[str, tuple[float, str]] = {
     "m/s": (100.0, "mm/s in an m/s column"),
     "rad": (math.pi, "degrees in a radian column"),
     "rad/s": (200.0, "deg/s in a rad/s column"),
-    "N": (10 * 0.75e-3, "mN in a newton column"),
+    "N": (10 * IonocraftParams().max_force_N, "mN in a newton column"),
 }
 """Largest physical magnitude per unit (after conversion to SI), and the unit mistake a
 larger value most likely is. Position 1 km and velocity 100 m/s are far beyond a 4 cm
@@ -289,9 +289,10 @@ def _read_csv(path: Path) -> FlightLog:
 def _read_npz(path: Path) -> FlightLog:
     import zipfile
 
+    unreadable = (OSError, ValueError, EOFError, zipfile.BadZipFile)  # truncated, garbled
     try:
         z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except unreadable as exc:
         raise _err(path, f"not a readable .npz file ({exc})") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise _err(path, "not an .npz archive (a single .npy array?); a flight-log .npz "
@@ -300,7 +301,7 @@ def _read_npz(path: Path) -> FlightLog:
     def real(name: str) -> NDArray[np.float64]:
         try:
             a = np.asarray(z[name])
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        except unreadable as exc:
             raise _err(path, f"{name}: cannot be read ({exc})") from None
         if a.dtype.kind not in "biuf":
             raise _err(path, f"{name}: holds {a.dtype} values; a flight log holds real "
@@ -317,7 +318,7 @@ def _read_npz(path: Path) -> FlightLog:
         dt_arr = real("dt_s")
         try:
             units = [str(u) for u in np.asarray(z["units"]).ravel()]
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        except unreadable as exc:
             raise _err(path, f"units: cannot be read ({exc})") from None
         t = real("t_s") if "t_s" in z.files else None
     if states.ndim != 2 or states.shape[1] != N_STATES:
