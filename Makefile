@@ -2,6 +2,7 @@
 #   make run   -- set up .venv and run the main job: the paper reproduction (resumable)
 #   make test  -- set up .venv (with dev tools) and run the test suite
 #   make quick -- the reproduction at reduced sizes (a few minutes)
+#   make docs  -- the documentation site into site/ (strict)
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -9,7 +10,7 @@ STAMP := $(VENV)/.installed-stamp
 BENCH_STAMP := $(VENV)/.bench-stamp
 OUT ?= results
 
-.PHONY: run quick demo test test-cpus test-slow bench lint clean
+.PHONY: run quick demo test test-cpus test-slow bench docs lint clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -52,9 +53,14 @@ $(BENCH_STAMP): $(STAMP)
 bench: $(BENCH_STAMP)
 	$(BIN)/ionocraft bench
 
+# the documentation site (mkdocs-material), strict: a broken link or anchor, or a page left out
+# of the navigation, is an error
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m mypy
 
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info
+	rm -rf $(VENV) build site *.egg-info src/*.egg-info

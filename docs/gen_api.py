@@ -147,17 +147,7 @@ def _short_repr(obj: object) -> str:
     return text if len(text) <= 90 else text[:87] + "..."
 
 
-def main(argv: list[str]) -> int:
-    text = build()
-    if "--check" in argv:
-        if not OUT.is_file() or OUT.read_text() != text:
-            print(f"{OUT} is out of date; run python docs/gen_api.py", file=sys.stderr)
-            return 1
-        return 0
-    OUT.write_text(text)
-    print(f"wrote {OUT}")
-    return 0
-
-
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    from write_or_check import main
+
+    raise SystemExit(main(lambda: {OUT: build()}, sys.argv[1:], "gen_api.py"))

@@ -245,17 +245,7 @@ def build() -> str:
     return "\n".join(out)
 
 
-def main(argv: list[str]) -> int:
-    text = build()
-    if "--check" in argv:
-        if not OUT.exists() or OUT.read_text() != text:
-            print(f"{OUT} is stale: run python docs/gen_reproducibility.py", file=sys.stderr)
-            return 1
-        return 0
-    OUT.write_text(text)
-    print(f"wrote {OUT}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    from write_or_check import main
+
+    raise SystemExit(main(lambda: {OUT: build()}, sys.argv[1:], "gen_reproducibility.py"))

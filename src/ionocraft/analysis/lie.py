@@ -12,7 +12,7 @@ Convention. The Lie bracket is
 
 the convention of Khalil (2002) and of the paper's Appendix, for which the four-step sequence
 v = [1, 0], [0, 1], [-1, 0], [0, -1] (each held eps, paper eq. lie-control) gives
-x(4 eps) = x_0 + eps^2 [f, g](x_0) + O(eps^3). The paper's eq. (lie) prints the opposite sign,
+``x(4 eps) = x_0 + eps^2 [f, g](x_0) + O(eps^3)``. The paper's eq. (lie) prints the opposite sign,
 ``df/dx g - dg/dx f``; its displayed result ``[f, g] = -(...) `` and the hover value
 [1, 0, 0] agree with the Appendix convention used here (see :func:`paper_expressions`).
 

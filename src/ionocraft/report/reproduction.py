@@ -293,8 +293,11 @@ def _run_time(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
 
 
 def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = None, *,
-                 quick: bool | None = None) -> Path:
-    """Write tables, figures, report.md and report.html for the results in ``out``."""
+                 quick: bool | None = None, source: str | None = None) -> Path:
+    """Write tables, figures, report.md and report.html for the results in ``out``.
+
+    ``source`` names where the units came from in place of the time stamp, so the same units
+    give the same page byte for byte (the docs' results page is written this way)."""
     out = Path(out)
     res = load_results(out) if results is None else results
     (out / "tables").mkdir(parents=True, exist_ok=True)
@@ -303,8 +306,9 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = No
         quick = run_is_quick(out)
     doc = Document("ionocraft: reproduction of Lambert et al., nonholonomic yaw control")
     doc.add(Paragraph(
-        f"Generated {time.strftime('%Y-%m-%d %H:%M')} from the result files in this folder "
-        f"({len(res)} units of work). "
+        (f"Generated {time.strftime('%Y-%m-%d %H:%M')} from the result files in this folder "
+         if source is None else f"Generated from {source} ")
+        + f"({len(res)} units of work). "
         + ("**Quick run: reduced sizes; numbers are indicative only.** " if quick else "")
         + "Every number below was measured by this run; the paper's numbers are quoted "
           "beside them. Settings: `config.toml`. Presets: `paper` reproduces the published "
