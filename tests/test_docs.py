@@ -34,8 +34,8 @@ def _stale(pages: dict) -> list[str]:
     return [str(p.relative_to(ROOT)) for p in checker["stale"](pages)]
 
 
-@pytest.mark.parametrize("script", ["gen_api.py", "gen_reproducibility.py"])
-def test_api_and_reproducibility_pages_are_current(script):
+@pytest.mark.parametrize("script", ["gen_api.py", "gen_reproducibility.py", "gen_performance.py"])
+def test_generated_pages_are_current(script):
     gen = _generator(script)
     assert _stale({gen["OUT"]: gen["build"]()}) == [], f"run python docs/{script}"
 

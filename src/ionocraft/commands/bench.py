@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("what", nargs="?", default="all", choices=WHATS,
                    help="which benchmark (see above)")
     p.add_argument("--json", action="store_true", help="print JSON only")
+    p.add_argument("--note", default="",
+                   help="what else ran on the machine, recorded with the figures (--json)")
     p.add_argument("--preset", action="append", help="simulator preset(s) (default: both)")
     p.add_argument("--min-time", type=float, default=0.3, help="seconds per measurement")
     p.add_argument("--repeat", type=int, default=20, help="planning steps timed")
@@ -46,11 +48,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def measured(note: str = "") -> dict[str, Any]:
+    """When and what was measured: UTC date, ionocraft's version, the source's git commit
+    (None outside a checkout) and ``note`` (what else was running)."""
+    import subprocess
+    import time
+    from pathlib import Path
+
+    from ionocraft import __version__
+
+    try:
+        commit: str | None = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent,
+            capture_output=True, text=True, timeout=10, check=True).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "ionocraft": __version__, "commit": commit, "note": note}
+
+
 def collect(args: argparse.Namespace) -> dict[str, Any]:
     from ionocraft.runtime.machine import describe
     from ionocraft.runtime.threads import available_cpus
 
-    res: dict[str, Any] = {"machine": {**describe(), "usable_cpus": available_cpus()}}
+    res: dict[str, Any] = {"machine": {**describe(), "usable_cpus": available_cpus()},
+                           "measured": measured(getattr(args, "note", ""))}
     w = args.what
     if w in ("all", "sim"):
         from ionocraft.bench.sim import bench_sim
@@ -89,28 +111,35 @@ def collect(args: argparse.Namespace) -> dict[str, Any]:
     return res
 
 
-def run(args: argparse.Namespace) -> int:
-    res = collect(args)
-    if args.json:
-        print(json.dumps(res, indent=2))
-        return 0
-    from rich.console import Console
-    from rich.table import Table
+COLUMNS = ("what", "ours", "reference", "ratio / fraction", "target")
+"""The columns of the benchmark table (the console's and ``docs/performance.md``'s)."""
 
+
+def title(res: dict[str, Any]) -> str:
+    """The table's title: the CPU, torch's CPU capability, its flags and the usable CPUs."""
     m = res["machine"]
     flags = " ".join(m["cpu_flags"]) or "no flags read"
-    t = Table(title=f"ionocraft benchmarks: {m['cpu']}, torch CPU capability "
-                    f"{m['cpu_capability']} ({flags}), {m['usable_cpus']} usable CPU(s)")
-    for col in ("what", "ours", "reference", "ratio / fraction", "target"):
-        t.add_column(col, justify="right")
+    return (f"{m['cpu']}, torch CPU capability {m['cpu_capability']} ({flags}), "
+            f"{m['usable_cpus']} usable CPU(s)")
+
+
+def table_rows(res: dict[str, Any]) -> list[tuple[str, str, str, str, str]]:
+    """The rows of the benchmark table for a ``collect()`` result (one per figure), in
+    :data:`COLUMNS` order."""
+    rows: list[tuple[str, str, str, str, str]] = []
+
+    def add_row(what: str, ours: str, reference: str = "", ratio: str = "",
+                target: str = "") -> None:
+        rows.append((what, ours, reference, ratio, target))
+
     if "sim" in res:
         from ionocraft.bench.sim import TARGETS as ST
 
         for name, r in res["sim"]["presets"].items():
-            t.add_row(f"{name}: env.step, 1 robot", f"{r['env_substeps_per_s']:,.0f} substeps/s",
+            add_row(f"{name}: env.step, 1 robot", f"{r['env_substeps_per_s']:,.0f} substeps/s",
                       "", "", f">= {ST['one_robot_substeps_per_s']:,}")
             for row in r["batches"]:
-                t.add_row(f"{name}: kernel, batch {row['batch']}",
+                add_row(f"{name}: kernel, batch {row['batch']}",
                           f"{row['robot_substeps_per_s']:,.0f} robot-substeps/s",
                           f"{row['reference_robot_substeps_per_s']:,.0f} (NumPy)",
                           f"{row['ratio']:.1f}x",
@@ -125,25 +154,25 @@ def run(args: argparse.Namespace) -> int:
             kind = "" if r["float32_accurate"] else (
                 " (reduced precision, emulated: no bf16 instructions)" if r.get("emulated")
                 else " (reduced precision)")
-            t.add_row(f"GEMM, {path}{kind}", f"{r['best_gflops']:.0f} GFLOP/s",
+            add_row(f"GEMM, {path}{kind}", f"{r['best_gflops']:.0f} GFLOP/s",
                       f"{gm['threads']} threads", err, "")
         chosen = gm.get("chosen_path") or {}
-        t.add_row("float32 GEMM peak",
+        add_row("float32 GEMM peak",
                   f"{gm['peak_gflops']:.0f} GFLOP/s ({gm.get('peak_path', '?')})",
                   f"planning: {chosen.get('path', '?')}",
                   f"choice: {chosen.get('source', '?')}", "")
     if "planning" in res:
         for row in res["planning"]["random_shooting"]:
-            t.add_row(f"MPC step N=500 H=5, {row['robots']} robot(s), "
+            add_row(f"MPC step N=500 H=5, {row['robots']} robot(s), "
                       f"{res['planning']['profile']}",
                       f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s, "
                       f"{row.get('gemm_path', '?')})", "GEMM peak",
                       f"{row['fraction_of_gemm_peak']:.2f}",
                       ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
     if "mppi" in res and "ratio" in res["mppi"]:
-        m = res["mppi"]
-        t.add_row("MPPI step N=500 H=5, 1 robot", f"{m['ours_ms']:.2f} ms",
-                  f"{m['pytorch_mppi_ms']:.2f} ms (pytorch_mppi)", f"{m['ratio']:.2f}x",
+        mp = res["mppi"]
+        add_row("MPPI step N=500 H=5, 1 robot", f"{mp['ours_ms']:.2f} ms",
+                  f"{mp['pytorch_mppi_ms']:.2f} ms (pytorch_mppi)", f"{mp['ratio']:.2f}x",
                   ">= 1.5x")
     if "train" in res:
         for row in res["train"]["rows"]:
@@ -152,34 +181,50 @@ def run(args: argparse.Namespace) -> int:
                 same = "bit-identical" if row["bit_identical"] else "NOT bit-identical"
                 ref = (f"{row['reference_samples_per_s']:,.0f} (autograd loop)",
                        f"{row['ratio']:.2f}x, {same}")
-            t.add_row(f"training, {row['profile']}, {row['models']} model(s)",
+            add_row(f"training, {row['profile']}, {row['models']} model(s)",
                       f"{row['samples_per_s']:,.0f} samples/s", *ref,
                       ">= 3x" if row["models"] > 1 and "ratio" in row else "")
     if "e2e" in res:
         e = res["e2e"]
         goal = e["targets"]
-        t.add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
+        add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
                   f"peak {e['quick_peak_rss_gib']:.2f} GiB", "",
                   f"<= {goal['quick_s']:.0f} s, <= {goal['peak_memory_gib']:g} GiB")
-        t.add_row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
+        add_row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
                   "all flights full length", "", f"<= {goal['full_s'] / 60:.0f} min")
     if "contention" in res:
         c = res["contention"]
         for row in c["rows"]:
             for n in c["busy"]:
-                t.add_row(f"{row['figure']}, {row['policy']} threads, {n} busy",
+                add_row(f"{row['figure']}, {row['policy']} threads, {n} busy",
                           f"{row[f'busy{n}_ms']:.1f} ms", f"{row['quiet_ms']:.1f} ms quiet",
                           f"{row[f'busy{n}_ratio']:.2f}x slower",
                           f"<= {c['target_ratio']}x" if row["policy"] == "ionocraft" else "")
     if "robots" in res:
         r = res["robots"]
-        t.add_row(f"MBRL trial, {r['robots']} robots x {r['steps']} steps, {r['workers']} "
+        add_row(f"MBRL trial, {r['robots']} robots x {r['steps']} steps, {r['workers']} "
                   f"robot workers ({r['threads_per_worker']} thread(s) each)",
                   f"{r['workers_s']:.1f} s", f"{r['one_process_s']:.1f} s (one process, "
                   f"{r['threads']} thread(s))",
                   f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}",
                   "")
-        t.add_row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
+        add_row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
                   "", "")
+    return rows
+
+
+def run(args: argparse.Namespace) -> int:
+    res = collect(args)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"ionocraft benchmarks: {title(res)}")
+    for col in COLUMNS:
+        t.add_column(col, justify="right")
+    for row in table_rows(res):
+        t.add_row(*row)
     Console(width=160).print(t)
     return 0
