@@ -2,11 +2,14 @@
 
 Pieces (each its own module): :mod:`~ionocraft.models.data` (transitions, delta targets),
 :mod:`~ionocraft.models.normalize` (standardisation), :mod:`~ionocraft.models.mlp` (batched
-Gaussian MLP members), :mod:`~ionocraft.models.train` (NLL + batched Adam, paper presets),
+Gaussian MLP members), :mod:`~ionocraft.models.profiles` (model and training configurations,
+paper presets), :mod:`~ionocraft.models.adam` (batched Adam), :mod:`~ionocraft.models.train`
+(NLL training), :mod:`~ionocraft.models.logs` (flight logs),
 :mod:`~ionocraft.models.dynamics` (the planner-facing predictor), :mod:`~ionocraft.models.io`
 (safetensors + JSON).
 """
 
+from ionocraft.models.adam import BatchedAdam
 from ionocraft.models.data import (
     ALL_INPUTS,
     ATTITUDE_INPUTS,
@@ -24,7 +27,7 @@ from ionocraft.models.mlp import (
     summed_gaussian_loss,
 )
 from ionocraft.models.normalize import Normalizer
-from ionocraft.models.train import (
+from ionocraft.models.profiles import (
     FULL_STATE_MODEL,
     FULL_STATE_TRAIN,
     PAPER_MODEL,
@@ -32,15 +35,11 @@ from ionocraft.models.train import (
     PROFILES,
     PUBLISHED_MODEL,
     PUBLISHED_TRAIN,
-    BatchedAdam,
-    FitResult,
     ModelConfig,
     TrainConfig,
-    evaluate_nll,
-    fit,
     get_profile,
-    train_dynamics,
 )
+from ionocraft.models.train import FitResult, evaluate_nll, fit, train_dynamics
 
 __all__ = [
     "ALL_INPUTS", "ATTITUDE_INPUTS", "FULL_STATE_MODEL", "FULL_STATE_TRAIN", "PAPER_MODEL",
