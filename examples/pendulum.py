@@ -50,7 +50,8 @@ def swing_up(steps: int = 100, seed: int = 0, n_candidates: int = 200, horizon: 
     """(MPPI return, random-action return) over ``steps`` steps of one Pendulum-v1 episode."""
     import gymnasium as gym
 
-    from ionocraft.planners import MPPI, FunctionDynamics
+    from ionocraft.models import FunctionDynamics
+    from ionocraft.planners import MPPI
     from ionocraft.rewards import from_cost
 
     model = FunctionDynamics(pendulum_step, state_dim=3, action_dim=1)

@@ -127,8 +127,9 @@ def test_pattern_planner_in_the_mbrl_config():
 
 def test_pattern_planner_on_the_true_model_yaws_the_commanded_way():
     """Oracle MPC over a small-window limit pattern: positive yaw, inside the window."""
+    from ionocraft.models import TrueDynamics
     from ionocraft.params import PAPER
-    from ionocraft.planners import PatternShooting, TrueDynamics
+    from ionocraft.planners import PatternShooting
     from ionocraft.robots import RobotBatch
     from ionocraft.sim import BatchSimulator
 

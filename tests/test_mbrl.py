@@ -81,7 +81,7 @@ def test_robot_results_do_not_depend_on_the_batch():
                train=TrainConfig(epochs=2, batch_size=17),
                planner=PlannerConfig("random", horizon=3, n_candidates=17))
     full0 = run_trial(cfg, 0, [])
-    data = [full0.flights.transitions(j) for j in range(2)]
+    data = [Transitions.from_rollout(full0.flights, j) for j in range(2)]
     full1 = run_trial(cfg, 1, data)
     one0 = run_trial(cfg, 0, [], robots=[1])
     one1 = run_trial(cfg, 1, [data[1]], robots=[1])
@@ -249,7 +249,7 @@ def test_planning_dtype_is_named_checked_and_used():
         tiny(planning_dtype="float16")
     cfg = tiny(planning_dtype="bfloat16")
     full0 = run_trial(cfg, 0, [])
-    data = [full0.flights.transitions(j) for j in range(2)]
+    data = [Transitions.from_rollout(full0.flights, j) for j in range(2)]
     res = run_trial(cfg, 1, data)
     assert res.dynamics.dtype == torch.bfloat16
     assert all(np.isfinite(r["yaw_rate_deg_s"]) for r in res.records)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from ionocraft.models import ModelConfig, TrainConfig, Transitions, train_dynamics
-from ionocraft.planners import CEM, MPPI, FunctionDynamics, RandomShooting
+from ionocraft.models import FunctionDynamics, ModelConfig, TrainConfig, Transitions, train_dynamics
+from ionocraft.planners import CEM, MPPI, RandomShooting
 from ionocraft.rewards import from_cost
 
 ROOT = Path(__file__).resolve().parents[1]

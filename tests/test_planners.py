@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from ionocraft.models import ModelConfig, TrainConfig, Transitions, train_dynamics
+from ionocraft.models import ModelConfig, TrainConfig, Transitions, TrueDynamics, train_dynamics
 from ionocraft.params import PAPER
 from ionocraft.planners import (
     CEM,
@@ -12,7 +12,6 @@ from ionocraft.planners import (
     ConstrainedShooting,
     Planner,
     RandomShooting,
-    TrueDynamics,
     make_generators,
 )
 from ionocraft.robots import RobotBatch

@@ -20,7 +20,7 @@ from ionocraft.mbrl import (
     run_mbrl,
     run_reference,
 )
-from ionocraft.models import PAPER_TRAIN, TrainConfig
+from ionocraft.models import PAPER_TRAIN, TrainConfig, Transitions
 from ionocraft.params import get_preset
 from ionocraft.robots import RobotBatch
 from ionocraft.rollout import GroupPolicy, Policy, Rollout, StopReason, rollout
@@ -81,7 +81,8 @@ def test_singularity_is_a_stop_reason_in_mbrl_flights():
     assert fl.steps.tolist() == [50, 1, 50]
     assert fl.max_attitude_rad[1] >= math.pi / 2
     assert np.isfinite(fl.yaw_rate_deg_s).all()
-    assert len(fl.transitions(1)) <= 1 and np.isfinite(fl.transitions(1).next_states).all()
+    data = Transitions.from_rollout(fl, 1)
+    assert len(data) <= 1 and np.isfinite(data.next_states).all()
 
 
 def test_singularity_is_a_stop_reason_in_lie_table_flights():

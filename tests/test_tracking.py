@@ -7,8 +7,9 @@ import torch
 
 from ionocraft.control.periodic import PeriodicPattern
 from ionocraft.control.stabilised import SIGN_X, SIGN_Y
+from ionocraft.control.tracking import PatternTracking
+from ionocraft.models import TrueDynamics
 from ionocraft.params import PAPER
-from ionocraft.planners import PatternTracking, TrueDynamics
 from ionocraft.robots import RobotBatch
 from ionocraft.sim import BatchSimulator
 
@@ -245,7 +246,7 @@ def test_config_takes_the_tracking_planner_and_checks_it():
 
 def test_tracking_in_the_mbrl_loop_is_deterministic(monkeypatch, pattern, one_torch_thread):
     """Learned grey-box model, identified gains, two runs give the same flights."""
-    import ionocraft.planners.tracking as tr
+    import ionocraft.control.tracking as tr
     from conftest import tiny_mbrl_config
     from ionocraft.mbrl import PlannerConfig, run_mbrl
     from ionocraft.models import ModelConfig
@@ -413,7 +414,7 @@ def test_trial_records_say_what_each_robot_flew_with(monkeypatch, physical_loop,
     ``inertia_xx_scale``), kappa_hat and the shear. With the re-fly rule (every physical
     loop turns > 5 deg in a step, so each flight is flown again) they are the kept flight's:
     eq. (2) recomputed from the kept flight's own states and torques gives the same value."""
-    import ionocraft.planners.tracking as tr
+    import ionocraft.control.tracking as tr
     from conftest import tiny_mbrl_config
     from ionocraft.mbrl import PlannerConfig, run_mbrl
     from ionocraft.params import get_preset

@@ -204,16 +204,6 @@ class Rollout:
             "phi0_deg": np.degrees(self.states[:, 0, PHI]),
         }
 
-    def transitions(self, r: int, drop_final: bool = False) -> Any:
-        """Robot r's finite transitions (:class:`ionocraft.models.Transitions`);
-        ``drop_final``: without the flight's last one."""
-        from ionocraft.models import Transitions
-
-        n = int(self.valid_steps()[r])
-        if drop_final and n > 0:
-            n -= 1
-        return Transitions.from_flight(self.states[r, : n + 1], self.actions[r, :n])
-
     def with_rows(self, rows: ArrayLike, other: Rollout) -> Rollout:
         """A copy with ``other``'s flights (one per entry of ``rows``) in those robots'
         places (same max_steps)."""

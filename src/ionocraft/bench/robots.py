@@ -26,6 +26,7 @@ def bench_robot_workers(workers: int = 2, steps: int = 150, seed: int = 7, robot
 
     from ionocraft.mbrl import MBRLConfig
     from ionocraft.mbrl.trial import RobotPool, run_trial
+    from ionocraft.models import Transitions
     from ionocraft.runtime.threads import requested_threads
 
     d = MBRLConfig(preset="paper", n_robots=int(robots), n_trials=1, max_steps=int(steps),
@@ -33,7 +34,7 @@ def bench_robot_workers(workers: int = 2, steps: int = 150, seed: int = 7, robot
     d["model"]["angles"] = "kinematic"
     cfg = MBRLConfig.from_dict(d)
     first = run_trial(cfg, 0, [])
-    data = [first.flights.transitions(j) for j in range(cfg.n_robots)]
+    data = [Transitions.from_rollout(first.flights, j) for j in range(cfg.n_robots)]
     t0 = time.perf_counter()
     with RobotPool(min(int(workers), cfg.n_robots)) as pool:
         pool.run_trial(cfg, 0, data)  # start: spawn, imports, kernel cache (once per run)

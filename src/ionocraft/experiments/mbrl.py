@@ -354,7 +354,8 @@ def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) ->
     if not flights:
         return None, refs
     drop = config.train.drop_final_transition
-    data = [Transitions.concat([f.transitions(j, drop) for f in flights]) for j in range(n)]
+    data = [Transitions.concat([Transitions.from_rollout(f, j, drop) for f in flights])
+            for j in range(n)]
     return MBRLRun(config, records=rows, flights=flights, data=data), refs
 
 

@@ -9,7 +9,7 @@ are flat boxes: each of its R sub-environments is one agent with its own learned
   (:func:`ionocraft.models.train_dynamics`: a probabilistic MLP predicting the change of every
   observation, ``x_{t+1} - x_t``), then the agent flies MPC: every step the planner (random
   shooting, CEM or MPPI) scores candidate action sequences by rolling them through the model
-  (:class:`ionocraft.planners.FunctionDynamics`) with your ``reward(x_next, u)`` and
+  (:class:`ionocraft.models.FunctionDynamics`) with your ``reward(x_next, u)`` and
   ``termination(x)``, and applies the first action of the best.
 * An episode of an agent ends when its env terminates or truncates, or after ``max_steps``;
   its transitions (including the last, whose next observation is the env's final one) are
@@ -152,7 +152,8 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
     import gymnasium as gym
 
     from ionocraft.models import train_dynamics
-    from ionocraft.planners import PLANNERS, FunctionDynamics
+    from ionocraft.models.function import FunctionDynamics
+    from ionocraft.planners import PLANNERS
     from ionocraft.seeding import np_rng, seed_sequence, torch_generator
 
     if planner not in ENV_PLANNERS:

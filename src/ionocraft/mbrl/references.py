@@ -17,8 +17,9 @@ from ionocraft.mbrl.controllers import (
 )
 from ionocraft.mbrl.streams import ACTION_STREAM, NOISE_STREAM, build_robots, initial_state_batch
 from ionocraft.mbrl.trial import Flights, fly
+from ionocraft.models.oracle import TrueDynamics
 from ionocraft.params import PHI, THETA
-from ionocraft.planners import RandomShooting, TrueDynamics
+from ionocraft.planners import RandomShooting
 from ionocraft.robots import RobotBatch
 from ionocraft.seeding import np_rng, torch_generator
 

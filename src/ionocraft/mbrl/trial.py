@@ -27,8 +27,8 @@ from ionocraft.mbrl.streams import (
     initial_state_batch,
 )
 from ionocraft.models import LearnedDynamics, Transitions, evaluate_nll, train_dynamics
+from ionocraft.models.oracle import TrueDynamics
 from ionocraft.params import IonocraftParams
-from ionocraft.planners import TrueDynamics
 from ionocraft.rewards import angle_jumps
 from ionocraft.robots import RobotBatch
 from ionocraft.rollout import Rollout, rollout
@@ -169,7 +169,7 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
     metrics = flights.metrics(config.max_steps)
     dt = params.control_dt_s
     drop = config.train.drop_final_transition
-    new = [flights.transitions(j, drop) for j in range(len(ids))]
+    new = [Transitions.from_rollout(flights, j, drop) for j in range(len(ids))]
     jumped = (angle_jumps(flights.states, np.radians(float(config.refly_jump_deg)))
               if config.refly_jump_deg else np.zeros(len(ids), dtype=bool))
     train_nll = test_nll = np.full(len(ids), np.nan)
@@ -382,7 +382,8 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
             run.records.extend(res.records)
             run.flights.append(res.flights)
             drop = config.train.drop_final_transition
-            run.data = [Transitions.concat([run.data[j], res.flights.transitions(j, drop)])
+            run.data = [Transitions.concat([run.data[j],
+                                            Transitions.from_rollout(res.flights, j, drop)])
                         for j in range(config.n_robots)]
             run.dynamics = res.dynamics
             if on_trial is not None:

@@ -22,11 +22,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ionocraft.params import N_ACTIONS, N_STATES
+
+if TYPE_CHECKING:
+    from ionocraft.rollout import Rollout
 
 ALL_INPUTS: tuple[int, ...] = tuple(range(N_STATES))
 ATTITUDE_INPUTS: tuple[int, ...] = (4, 5, 9, 10, 11)
@@ -109,6 +113,16 @@ class Transitions:
         """From one flight: states (T + 1, 12), actions (T, 4)."""
         states = np.asarray(states, dtype=np.float64)
         return cls(states[:-1], actions, states[1:])
+
+    @classmethod
+    def from_rollout(cls, flights: Rollout, r: int, drop_final: bool = False) -> Transitions:
+        """Robot ``r``'s finite transitions in a :class:`~ionocraft.rollout.Rollout` (its
+        valid steps); ``drop_final``: without the flight's last one (the published pipeline
+        drops it)."""
+        n = int(flights.valid_steps()[r])
+        if drop_final and n > 0:
+            n -= 1
+        return cls.from_flight(flights.states[r, : n + 1], flights.actions[r, :n])
 
     def __len__(self) -> int:
         return int(self.states.shape[0])

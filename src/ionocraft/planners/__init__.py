@@ -4,18 +4,20 @@ Every planner implements :class:`Planner`: ``plan(states (R', 12), index) -> act
 (thruster forces in N) for R' of its R robots at once (``index`` says which; default all), and
 ``reset()`` between flights. Candidates for all R' robots are evaluated together by a
 :class:`RolloutModel` -- a learned model (:class:`ionocraft.models.LearnedDynamics`) or the
-true simulator (:class:`~ionocraft.planners.oracle.TrueDynamics`) -- in one batched rollout.
+true simulator (:class:`~ionocraft.models.oracle.TrueDynamics`) -- in one batched rollout.
 
 Randomness: one ``torch.Generator`` per robot, so robot r's plans do not depend on which other
 robots are planned with it (batched planning == per-robot planning).
 
 Modules: :mod:`~.random_shooting` (paper), :mod:`~.constrained` (discrete primitives, paper's
 mimic experiment), :mod:`~.cem`, :mod:`~.mppi`, :mod:`~.pattern` (the yaw-limit pattern at
-every phase and amplitude), :mod:`~.tracking` (no sampling: the limit pattern tracked by PD,
-each robot's torque gains identified from its model), :mod:`~.oracle` (true-dynamics
-rollouts), :mod:`~.function` (your own system's dynamics function as a model: random
-shooting, CEM and MPPI take their state and action sizes from the model, so they plan for
-any system).
+every phase and amplitude). :data:`PLANNERS` also names the controller
+:class:`~ionocraft.control.tracking.PatternTracking` (no sampling: the limit pattern tracked by
+PD, each robot's torque gains identified from its model), which plans through the same
+interface. The rollout models live in :mod:`ionocraft.models`: the learned ones,
+:mod:`~ionocraft.models.oracle` (true-dynamics rollouts) and :mod:`~ionocraft.models.function`
+(your own system's dynamics function as a model: random shooting, CEM and MPPI take their
+state and action sizes from the model, so they plan for any system).
 """
 
 from __future__ import annotations
@@ -56,19 +58,16 @@ class Planner(Protocol):
     ): ...
 
 
+from ionocraft.control.tracking import PatternTracking  # noqa: E402
 from ionocraft.planners.cem import CEM  # noqa: E402
 from ionocraft.planners.constrained import ConstrainedShooting  # noqa: E402
-from ionocraft.planners.function import FunctionDynamics  # noqa: E402
 from ionocraft.planners.mppi import MPPI  # noqa: E402
-from ionocraft.planners.oracle import TrueDynamics  # noqa: E402
 from ionocraft.planners.pattern import PatternShooting  # noqa: E402
 from ionocraft.planners.random_shooting import RandomShooting  # noqa: E402
-from ionocraft.planners.tracking import PatternTracking  # noqa: E402
 
 PLANNERS: dict[str, type] = {"random": RandomShooting, "constrained": ConstrainedShooting,
                              "cem": CEM, "mppi": MPPI, "pattern": PatternShooting,
                              "tracking": PatternTracking}
 
-__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "FunctionDynamics",
-           "PatternShooting", "PatternTracking", "Planner", "RandomShooting", "RolloutModel",
-           "TrueDynamics", "make_generators"]
+__all__ = ["CEM", "MPPI", "PLANNERS", "ConstrainedShooting", "PatternShooting",
+           "PatternTracking", "Planner", "RandomShooting", "RolloutModel", "make_generators"]

@@ -28,7 +28,7 @@ inertia I_hat flies the nominal robot's attitude trajectory (exactly where nothi
 I_xx = I_yy; with I_xx != I_yy the gyroscopic term (I_xx - I_yy) omega_x omega_y / I_zz makes
 a small omega_z); the second is PD around that trajectory designed on I_hat. The model's error
 shows up as loop amplitude (a too-large loop leaves the window). Any rollout model works: the
-learned models, or :class:`~ionocraft.planners.oracle.TrueDynamics` (the oracle: exact
+learned models, or :class:`~ionocraft.models.oracle.TrueDynamics` (the oracle: exact
 inertia). The reward and the horizon are not used (the pattern is the objective's optimum
 already; the identification looks one step ahead).
 
