@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import random_states
-from ionocraft import reference
+from ionocraft import reference_dynamics as reference
 from ionocraft.dynamics import pack_params, rotation_body_to_inertial, state_derivative
 from ionocraft.params import PAPER, PHYSICAL
 from ionocraft.robots import RobotBatch

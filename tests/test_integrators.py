@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import random_states
-from ionocraft import reference
+from ionocraft import reference_dynamics as reference
 from ionocraft.dynamics import pack_params, rhs_into
 from ionocraft.integrators import integrate
 from ionocraft.kernels import LANES

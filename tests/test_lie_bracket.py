@@ -209,6 +209,6 @@ def test_fly_groups_equal_separate_runs():
     single = [lt.lie_table(PAPER, (e,))[0] for e in (0.02, 0.06)]
     assert both == single
     robots = RobotBatch.nominal(PAPER, 2)
-    flight = lt.fly(PAPER, robots, np.zeros((2, 12)),
+    flight = lt.fly_groups(PAPER, robots, np.zeros((2, 12)),
                     [(LieBracketController(0.02), 1), (LieBracketController(0.06), 1)])
     np.testing.assert_allclose(flight.flight_time_s, [r["stop_time_s"] for r in single])

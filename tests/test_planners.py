@@ -164,7 +164,7 @@ def test_oracle_rollout_equals_simulator():
 
 def test_oracle_mpc_beats_random_on_sliding_reward():
     """With the true model, random shooting keeps the robot inside the attitude window."""
-    from ionocraft.mbrl import PlannerController, RandomController, fly
+    from ionocraft.mbrl import PlannerController, RandomController, fly_robots
     from ionocraft.rewards import sliding_mode_reward
 
     robots = RobotBatch.nominal(PAPER, 2)
@@ -175,8 +175,8 @@ def test_oracle_mpc_beats_random_on_sliding_reward():
                                            n_candidates=100, low=lo, high=hi, rng=0))
     rand = RandomController(lo, hi, [np.random.default_rng(i) for i in range(2)])
     kw = {"noise_rngs": None, "max_steps": 60, "noise_std": 0.0}
-    f_mpc = fly(mpc, PAPER, robots, x0, **kw)
-    f_rand = fly(rand, PAPER, robots, x0, **kw)
+    f_mpc = fly_robots(mpc, PAPER, robots, x0, **kw)
+    f_rand = fly_robots(rand, PAPER, robots, x0, **kw)
     r_mpc = np.nanmean(sliding_mode_reward(f_mpc.states[:, 1:]))
     r_rand = np.nanmean(sliding_mode_reward(f_rand.states[:, 1:]))
     assert not f_mpc.crashed.any()

@@ -16,7 +16,7 @@ from ionocraft.mbrl import (
     MBRLConfig,
     PlannerConfig,
     RandomController,
-    fly,
+    fly_robots,
     run_mbrl,
     run_reference,
 )
@@ -73,7 +73,7 @@ def _tumbling_start(n: int) -> np.ndarray:
 
 def test_singularity_is_a_stop_reason_in_mbrl_flights():
     p = get_preset("physical")
-    fl = fly(ConstantController([p.hover_force_N] * 4), p, RobotBatch.nominal(p, 3),
+    fl = fly_robots(ConstantController([p.hover_force_N] * 4), p, RobotBatch.nominal(p, 3),
              _tumbling_start(3), None, 50, noise_std=0.0)
     assert fl.stop.tolist() == [StopReason.TIME_LIMIT, StopReason.SINGULAR,
                                 StopReason.TIME_LIMIT]
@@ -88,7 +88,7 @@ def test_singularity_is_a_stop_reason_in_mbrl_flights():
 def test_singularity_is_a_stop_reason_in_lie_table_flights():
     p = get_preset("physical")
     ctrl = lt.LieBracketController(0.04, control_dt_s=p.control_dt_s)
-    fl = lt.fly(p, RobotBatch.nominal(p, 3), _tumbling_start(3), [(ctrl, 3)], max_steps=20)
+    fl = lt.fly_groups(p, RobotBatch.nominal(p, 3), _tumbling_start(3), [(ctrl, 3)], max_steps=20)
     assert fl.stop[1] == StopReason.SINGULAR and fl.steps[1] == 1
     assert bool(fl.crashed[1])
 
@@ -104,9 +104,9 @@ def test_a_robot_flies_the_same_alone_or_in_a_batch():
     def acts(ids):
         return RandomController(0.0, 7.5e-4, [np.random.default_rng(200 + r) for r in ids])
 
-    batch = fly(acts(range(4)), p, robots, x0, gens(range(4)), 400)
+    batch = fly_robots(acts(range(4)), p, robots, x0, gens(range(4)), 400)
     for r in range(4):
-        alone = fly(acts([r]), p, robots.subset(np.array([r])), x0[r:r + 1], gens([r]), 400)
+        alone = fly_robots(acts([r]), p, robots.subset(np.array([r])), x0[r:r + 1], gens([r]), 400)
         np.testing.assert_array_equal(alone.states[0], batch.states[r])
         assert alone.stop[0] == batch.stop[r]
 

@@ -5,7 +5,7 @@ Figures (all measured in this process, best of 3):
 * ``env_steps_per_s``: ``IonocraftEnv.step`` calls per second for one robot (10 substeps
   each, noise on, reward and termination included);
 * ``robot_substeps_per_s`` for batches of 1, 25 and 4096 robots through
-  :func:`ionocraft.sim.advance` (Numba), beside :mod:`ionocraft.reference` (matrix-form
+  :func:`ionocraft.sim.advance` (Numba), beside :mod:`ionocraft.reference_dynamics` (matrix-form
   NumPy, batched) -- ``ratio`` = ours / reference.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ionocraft import reference
+from ionocraft import reference_dynamics as reference
 from ionocraft.bench.timing import best_rate
 from ionocraft.params import get_preset
 from ionocraft.robots import RobotBatch

@@ -12,7 +12,7 @@ import argparse
 import json
 from typing import Any
 
-from ionocraft.analysis.report import analyze
+from ionocraft.analysis.summary import analyze
 
 NAME = "analyze"
 HELP = "Lie brackets, accessibility and linear controllability"

@@ -70,7 +70,7 @@ other groups share its batch (a row of :func:`crash_rate` is the same whether it
 or with the whole table)."""
 
 
-def fly(params: IonocraftParams, robots: RobotBatch, x0: NDArray[np.float64],
+def fly_groups(params: IonocraftParams, robots: RobotBatch, x0: NDArray[np.float64],
         groups: Sequence[tuple[Controller, int]], *, noise_std: float = 0.0,
         noise_rngs: Sequence[np.random.Generator] | None = None,
         max_steps: int | None = None) -> Rollout:
@@ -109,7 +109,7 @@ def _table_flight(params: IonocraftParams, eps_list: Sequence[float], phases: Se
     robots = RobotBatch.nominal(params, len(keys))
     x0 = initial_states(params, len(keys))
     rngs = [noise_generator(seed, f"phase{ph}-eps{e}") for ph, e in keys]
-    return fly(params, robots, x0, groups, noise_std=noise_std, noise_rngs=rngs,
+    return fly_groups(params, robots, x0, groups, noise_std=noise_std, noise_rngs=rngs,
                max_steps=max_steps), keys
 
 
@@ -229,7 +229,7 @@ def crash_rate(params: IonocraftParams = PAPER, eps_list: Sequence[float] = TABL
     groups = [(LieBracketController(e, primitive_set, order, phase, params.control_dt_s),
                n_robots) for e in eps_list]
     rngs = [noise_generator(seed, float(e)) for e in eps_list]
-    flight = fly(params, robots, x0, groups, noise_std=sigma, noise_rngs=rngs,
+    flight = fly_groups(params, robots, x0, groups, noise_std=sigma, noise_rngs=rngs,
                  max_steps=steps)
     out = []
     for j, e in enumerate(eps_list):
@@ -300,7 +300,7 @@ def stabilised_performance(params: IonocraftParams = PAPER,
                                                   bracket=False, **kwargs), n_robots))
     rngs = [noise_generator(seed, float(e)) for e in eps_list]
     rngs.append(noise_generator(seed, "null-baseline"))
-    flight = fly(params, robots_t, x0_t, groups, noise_std=noise_std, noise_rngs=rngs,
+    flight = fly_groups(params, robots_t, x0_t, groups, noise_std=noise_std, noise_rngs=rngs,
                  max_steps=steps)
 
     def summary(j: int) -> dict[str, Any]:

@@ -16,7 +16,7 @@ from ionocraft.params import get_preset
 
 def controllability_unit(preset: str, depth: int, workdir: Path) -> dict[str, Any]:
     """Linear controllability of the hover linearisation and Lie-bracket accessibility."""
-    from ionocraft.analysis.report import analyze
+    from ionocraft.analysis.summary import analyze
 
     return analyze(preset, depth=depth, full=depth > 0)
 

@@ -74,7 +74,7 @@ from ionocraft.mbrl.trial import (
     MBRLRun,
     RobotPool,
     TrialResult,
-    fly,
+    fly_robots,
     fly_trial,
     merge_trials,
     robot_shards,
@@ -96,7 +96,7 @@ __all__ = [
     "CONDITIONS", "DEFAULT_CANDIDATES", "PLANNER_NAMES", "REFERENCES", "ConstantController",
     "Controller", "Flights", "MBRLConfig", "MBRLRun", "OpenLoopController", "PlannerConfig",
     "PlannerController", "RandomController", "RobotPool", "SubsetController", "TrialResult",
-    "build_robots", "fly", "fly_trial", "initial_state_batch", "level_reward",
+    "build_robots", "fly_robots", "fly_trial", "initial_state_batch", "level_reward",
     "make_planner", "merge_trials", "paper_config", "primitive_set", "reference_controller",
     "robot_shards", "run_mbrl", "run_reference", "run_trial", "summarize", "train_models",
 ]

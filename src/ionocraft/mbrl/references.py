@@ -16,7 +16,7 @@ from ionocraft.mbrl.controllers import (
     make_planner,
 )
 from ionocraft.mbrl.streams import ACTION_STREAM, NOISE_STREAM, build_robots, initial_state_batch
-from ionocraft.mbrl.trial import Flights, fly
+from ionocraft.mbrl.trial import Flights, fly_robots
 from ionocraft.models.oracle import TrueDynamics
 from ionocraft.params import PHI, THETA
 from ionocraft.planners import RandomShooting
@@ -75,7 +75,7 @@ def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *
         x0 = initial_state_batch(config, trial)
         rngs = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in range(config.n_robots)]
         ctrl = reference_controller(kind, config, trial, batch)
-        fl = fly(ctrl, params, batch, x0, rngs if noise else None, config.max_steps,
+        fl = fly_robots(ctrl, params, batch, x0, rngs if noise else None, config.max_steps,
                  noise_std=None if noise else 0.0)
         m = fl.metrics(config.max_steps)
         for j in range(config.n_robots):

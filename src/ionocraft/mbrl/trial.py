@@ -39,7 +39,7 @@ Flights = Rollout
 """R flights of one trial (:class:`ionocraft.rollout.Rollout`)."""
 
 
-def fly(controller: Controller, params: IonocraftParams, robots: RobotBatch,
+def fly_robots(controller: Controller, params: IonocraftParams, robots: RobotBatch,
         x0: NDArray[np.float64], noise_rngs: Sequence[np.random.Generator] | None,
         max_steps: int, noise_std: float | None = None) -> Rollout:
     """Fly R robots together (one batch, one kernel call per step) until each stops.
@@ -113,7 +113,7 @@ def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBa
     x0 = initial_state_batch(config, trial, ids)
     noise = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in ids]
     ctrl: Controller = _trial_controller(config, trial, ids, model, attempts)
-    flights = fly(ctrl, params, batch, x0, noise, steps)
+    flights = fly_robots(ctrl, params, batch, x0, noise, steps)
     kept = {} if record is None else record      # filled in place, re-flights included
     kept.clear()
     kept.update({k: np.array(v, dtype=float) for k, v in ctrl.flight_record().items()})
@@ -131,7 +131,7 @@ def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBa
         x0 = initial_state_batch(config, trial, sub_ids, attempts[redo])
         noise = [np_rng(config.seed, ids[int(j)], trial, NOISE_STREAM, int(attempts[j]))
                  for j in redo]
-        again = fly(ctrl, params, batch.subset(redo), x0, noise, steps)
+        again = fly_robots(ctrl, params, batch.subset(redo), x0, noise, steps)
         flights = flights.with_rows(redo, again)
         for k, v in ctrl.flight_record().items():
             if k in kept:
