@@ -170,13 +170,15 @@ def test_device_and_memory_are_checked_before_a_run(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match="GiB of memory"):
         run_experiment(big, tmp_path / "big", references=[])
     assert not (tmp_path / "big").exists()
-    big.check_runnable(memory_limit_gb=0)  # overridable: 0 = no check
+    from ionocraft.runtime.resources import Resources
+
+    big.check_runnable(Resources.resolve(memory_limit_gb=0))  # overridable: 0 = no check
     monkeypatch.setenv("IONOCRAFT_MEMORY_LIMIT_GB", "0.5")
     with pytest.raises(ConfigError, match="more than the 0.5 GiB"):
-        MBRLConfig().check_runnable()
+        MBRLConfig().check_runnable(Resources.resolve())
     monkeypatch.setenv("IONOCRAFT_MEMORY_LIMIT_GB", "lots")
     with pytest.raises(ConfigError, match="IONOCRAFT_MEMORY_LIMIT_GB"):
-        MBRLConfig().check_runnable()
+        Resources.resolve()
 
 
 @pytest.mark.parametrize("text, message", [
@@ -196,7 +198,7 @@ def test_device_and_memory_are_checked_before_a_run(tmp_path, monkeypatch):
     ("quick = 3\n", "quick: expected a table"),
 ])
 def test_reproduce_toml_probes(tmp_path, text, message):
-    from ionocraft.experiments.reproduce import load_config
+    from ionocraft.experiments.reproduce_config import load_config
 
     p = tmp_path / "c.toml"
     p.write_text(text)
@@ -205,7 +207,7 @@ def test_reproduce_toml_probes(tmp_path, text, message):
 
 
 def test_bad_config_files_name_the_file(tmp_path):
-    from ionocraft.experiments.reproduce import load_config
+    from ionocraft.experiments.reproduce_config import load_config
 
     for name, data in (("latin1.toml", "seed = 'caf\xe9'\n".encode("latin-1")),
                        ("cut.toml", b"[mbrl.base]\nn_robots = ")):

@@ -30,18 +30,13 @@ from ionocraft.experiments.mbrl import (
 )
 from ionocraft.runtime.config import ConfigError, load_toml
 from ionocraft.runtime.files import (
-    LOCK_NAME,
     CorruptFile,
-    FolderLock,
-    FolderLocked,
     OutputPathError,
     atomic_write_bytes,
     atomic_write_text,
-    check_output_dir,
-    read_csv_rows,
-    read_json,
-    read_npz,
 )
+from ionocraft.runtime.folders import LOCK_NAME, FolderLock, FolderLocked, check_output_dir
+from ionocraft.runtime.readers import read_csv_rows, read_json, read_npz
 from ionocraft.runtime.store import StoreMismatch, UnitStore, read_unit
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
@@ -321,7 +316,7 @@ def test_legacy_quick_comment_is_still_read(tmp_path):
 # --------------------------------------------------------------------------- 4. writes, lock
 _HOLDER = """
 import sys, time
-from ionocraft.runtime.files import FolderLock
+from ionocraft.runtime.folders import FolderLock
 lock = FolderLock(sys.argv[1]); lock.acquire()
 print("locked", flush=True)
 time.sleep(120)

@@ -161,7 +161,7 @@ def test_demo_into_an_unwritable_folder_is_a_clear_error(tmp_path, capsys, monke
 
 # --------------------------------------------------------------------------- 7. temp files
 def test_the_next_run_removes_temp_files_a_kill_left(run_dir, tmp_path):
-    from ionocraft.runtime.files import LOCK_NAME, FolderLock
+    from ionocraft.runtime.folders import LOCK_NAME, FolderLock
 
     run = tmp_path / "run"
     shutil.copytree(run_dir, run)
@@ -412,7 +412,7 @@ def test_a_killed_robot_worker_is_a_clear_error_and_the_run_resumes(tmp_path):
 
 # --------------------------------------------------------------------------- 6. rc 0, nothing
 def test_a_users_mbrl_runs_merge_with_the_packaged_ones_by_name(tmp_path):
-    from ionocraft.experiments.reproduce import load_config
+    from ionocraft.experiments.reproduce_config import load_config
 
     packaged = [r.name for r in load_config().mbrl.runs]
     assert len(packaged) > 10 and "learning_curve" in packaged

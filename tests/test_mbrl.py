@@ -1,6 +1,8 @@
 """MBRL trial loop, experiment files, figures from files, CLI; tiny budgets (paper scale: slow)."""
 
+import dataclasses
 import json
+import os
 
 import numpy as np
 import pytest
@@ -28,6 +30,7 @@ from ionocraft.mbrl import (
     summarize,
 )
 from ionocraft.models import ModelConfig, TrainConfig
+from ionocraft.runtime.resources import Resources
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -107,7 +110,8 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
                planner=PlannerConfig("random", horizon=3, n_candidates=17))
     with torch_threads(2):
         one = run_experiment(cfg, tmp_path / "one", references=[])
-    two = run_experiment(cfg, tmp_path / "two", references=[], robot_workers=2)
+    two = run_experiment(cfg, tmp_path / "two", references=[],
+                         resources=Resources.resolve(robot_workers=2))
     rows = read_csv(two / "trials.csv")
     assert strip(rows) == strip(read_csv(one / "trials.csv"))
     reflown = {int(r["reflown"]) for r in rows if r["trial"] > 0}
@@ -137,7 +141,8 @@ def test_robot_workers_give_the_one_process_run(tmp_path):
     assert all(m > 100 for m in info["robot_worker_peak_rss_mib"])
     assert "robot_worker_peak_rss_mib" not in json.loads((one / "run_info.json").read_text())
     with pytest.raises(ValueError, match="robot workers must be a positive integer"):
-        run_experiment(cfg, tmp_path / "bad", references=[], robot_workers=0)
+        run_experiment(cfg, tmp_path / "bad", references=[],
+                       resources=Resources(robot_workers=0))
     assert not (tmp_path / "bad").exists()
 
 
@@ -465,18 +470,26 @@ def test_flight_phases_scores_long_flights_only(tmp_path):
     assert st["abs_loop_area_median"] == pytest.approx(np.median([loop, 0.0]), rel=0.05)
 
 
-def test_reproduce_units_share_robots_as_the_environment_says(tmp_path, monkeypatch):
-    """``reproduce --robot-workers N`` reaches the MBRL unit wherever it runs through
-    IONOCRAFT_ROBOT_WORKERS; the unit's result (its fingerprint's content) is unchanged."""
+def test_reproduce_units_share_robots_as_their_resources_say(tmp_path, monkeypatch):
+    """``reproduce --robot-workers N`` reaches the MBRL unit through its execution field
+    (``Unit.resources``, handed to the unit by the executor; not through the environment),
+    outside its fingerprint; the unit's result is unchanged."""
     from ionocraft.experiments.units import mbrl_unit
+    from ionocraft.runtime.executor import Unit, run_unit
+    from ionocraft.runtime.runner import unit_fingerprint
     from ionocraft.runtime.threads import ROBOT_WORKERS_ENV
 
+    monkeypatch.delenv(ROBOT_WORKERS_ENV, raising=False)
     cfg = tiny(n_robots=2, n_trials=1).to_dict()
-    monkeypatch.setenv(ROBOT_WORKERS_ENV, "2")
-    two = mbrl_unit(cfg, [], None, tmp_path / "two")
+    unit = Unit("mbrl/x", "ionocraft.experiments.units:mbrl_unit",
+                {"config": cfg, "references": [], "reference_trials": None})
+    shared = dataclasses.replace(unit, resources=Resources(threads=2, robot_workers=2))
+    assert unit_fingerprint(shared) == unit_fingerprint(unit)
+    two = run_unit(shared, str(tmp_path / "two"))
     assert json.loads((tmp_path / "two" / "run_info.json").read_text())["robot_workers"] == 2
-    monkeypatch.delenv(ROBOT_WORKERS_ENV)
+    assert ROBOT_WORKERS_ENV not in os.environ
     one = mbrl_unit(cfg, [], None, tmp_path / "one")
+    assert json.loads((tmp_path / "one" / "run_info.json").read_text())["robot_workers"] == 1
     assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
 
 

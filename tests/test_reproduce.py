@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from ionocraft.experiments.reproduce import build_units, load_config
+from ionocraft.experiments.reproduce import build_units
+from ionocraft.experiments.reproduce_config import load_config
 from ionocraft.runtime.config import ConfigError
 
 SMALL = """
@@ -228,18 +229,22 @@ def test_planner_ceiling_config_errors(tmp_path):
 
 
 def test_bad_robot_workers_fail_before_anything_is_written(tmp_path, monkeypatch):
+    from ionocraft.cli import main
     from ionocraft.experiments.reproduce import reproduce
+    from ionocraft.runtime.resources import Resources
     from ionocraft.runtime.threads import ROBOT_WORKERS_ENV
 
     monkeypatch.delenv(ROBOT_WORKERS_ENV, raising=False)
     with pytest.raises(ValueError, match="--robot-workers must be a positive integer"):
-        reproduce(tmp_path / "a", quick=True, robot_workers=0, show_progress=False)
+        Resources.resolve(robot_workers=0)
+    assert main(["reproduce", "--quick", "--robot-workers", "0", "--out",
+                 str(tmp_path / "a")]) == 2
     monkeypatch.setenv(ROBOT_WORKERS_ENV, "many")
     with pytest.raises(ValueError, match="IONOCRAFT_ROBOT_WORKERS must be a positive"):
         reproduce(tmp_path / "b", quick=True, show_progress=False)
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
     monkeypatch.delenv(ROBOT_WORKERS_ENV)
-    with pytest.raises(ValueError, match="matches no unit"):  # fails after setting it
-        reproduce(tmp_path / "c", quick=True, robot_workers=2, only=["nothing"],
-                  show_progress=False)
-    assert ROBOT_WORKERS_ENV not in os.environ  # the call leaves the process as it was
+    with pytest.raises(ValueError, match="matches no unit"):
+        reproduce(tmp_path / "c", quick=True, only=["nothing"], show_progress=False,
+                  resources=Resources.resolve(robot_workers=2))
+    assert ROBOT_WORKERS_ENV not in os.environ  # settings travel explicitly, not by env

@@ -220,16 +220,17 @@ def test_process_executor_counts_robot_workers_against_the_thread_budget(monkeyp
     """Units that each start N robot processes: budget // N units at once, N threads each,
     so that units x robot workers do not outnumber the cores."""
     from ionocraft.runtime.executor import ProcessExecutor
+    from ionocraft.runtime.resources import Resources
 
     monkeypatch.setenv("IONOCRAFT_THREADS", "4")
-    ex = make_executor("processes", robot_workers=2)
+    ex = make_executor("processes", resources=Resources.resolve(robot_workers=2, cuda=False))
     assert isinstance(ex, ProcessExecutor) and (ex.workers, ex.threads) == (2, 2)
-    ex = make_executor("processes", robot_workers=8)   # more robot workers than cores
-    assert (ex.workers, ex.threads) == (1, 4)
+    ex = make_executor("processes", resources=Resources(threads=4, robot_workers=8))
+    assert (ex.workers, ex.threads) == (1, 4)           # more robot workers than cores
     ex = make_executor("processes")
     assert (ex.workers, ex.threads) == (4, 1)
-    with pytest.raises(ValueError, match="robot_workers must be >= 1"):
-        ProcessExecutor(robot_workers=0)
+    with pytest.raises(ValueError, match="robot workers must be a positive integer"):
+        ProcessExecutor(resources=Resources(threads=4, robot_workers=0))
 
 
 def _with_helper(mib, workdir):

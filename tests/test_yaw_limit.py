@@ -339,7 +339,8 @@ def test_paper_20deg_limit_beats_the_stabilised_bracket():
 
 # --------------------------------------------------------------- reproduce unit and report
 def test_reproduce_units_and_config_errors(tmp_path):
-    from ionocraft.experiments.reproduce import build_units, load_config
+    from ionocraft.experiments.reproduce import build_units
+    from ionocraft.experiments.reproduce_config import load_config
     from ionocraft.runtime.config import ConfigError
 
     keys = [u.key for u in build_units(load_config()) if u.key.startswith("yaw_limit/")]

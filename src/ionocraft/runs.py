@@ -40,13 +40,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ionocraft.runtime.files import (
-    LOCK_NAME,
-    CorruptFile,
-    FolderLock,
-    atomic_open,
-    atomic_write_json,
-    check_output_dir,
+from ionocraft.runtime.files import CorruptFile, atomic_open, atomic_write_json
+from ionocraft.runtime.folders import LOCK_NAME, FolderLock, check_output_dir
+from ionocraft.runtime.readers import (
     read_csv_rows,
     read_json,
     read_json_object,

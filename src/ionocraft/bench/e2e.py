@@ -16,7 +16,7 @@ TARGETS = {"quick_s": 60.0, "full_s": 30 * 60.0, "peak_memory_gib": 4.0}
 
 
 def bench_e2e(out: str | Path | None = None) -> dict[str, Any]:
-    from ionocraft.experiments.reproduce import load_config
+    from ionocraft.experiments.reproduce_config import load_config
 
     folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="ionocraft-e2e-"))
     t0 = time.perf_counter()

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from ionocraft.env import IonocraftEnv
     from ionocraft.models.logs import write_flight_log
     from ionocraft.report.plots import plot_attitude_loop, plot_euler_angles
-    from ionocraft.runtime.files import check_output_dir
+    from ionocraft.runtime.folders import check_output_dir
 
     out = check_output_dir(args.out, "demo output folder")  # before the flight
     env = IonocraftEnv(args.preset, noise_std=0.0)

@@ -62,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
 
     from ionocraft.models import save_dynamics
     from ionocraft.models.logs import fit_flight_logs
-    from ionocraft.runtime.files import atomic_write_text, check_output_dir
+    from ionocraft.runtime.files import atomic_write_text
+    from ionocraft.runtime.folders import check_output_dir
 
     horizons = _horizons(args.horizons)
     out = check_output_dir(args.out, "fit-model output folder")  # before the training

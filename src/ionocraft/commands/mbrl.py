@@ -268,11 +268,12 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
+    from ionocraft import sim
     from ionocraft.report.mbrl_plots import plot_run
     from ionocraft.runs import RunLayout
-    from ionocraft.runtime.files import FolderLock, check_output_dir, import_kernels
+    from ionocraft.runtime.folders import check_output_dir
 
-    import_kernels()  # a kernel cache path that is a file: a clear error, not a traceback
+    sim.kernels()  # compiled (or loaded) before the run starts, announced once
     console = Console()
     if args.replot:
         dirs = [Path(d) for d in args.replot]
@@ -307,16 +308,19 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(config.to_dict(), indent=2))
         return 0
     refs = [r for r in args.references.split(",") if r]
-    from ionocraft.runtime.threads import robot_workers
+    from ionocraft.runtime.resources import Resources
 
-    workers = robot_workers(args.robot_workers)
-    out = check_output_dir(args.out, "--out", create=False)
-    config.check_runnable(args.memory_limit_gb)
+    resources = Resources.resolve(getattr(args, "threads", None), args.robot_workers,
+                                  args.memory_limit_gb)
     console.print(f"[bold]ionocraft mbrl[/bold]: {config.condition}, R = {config.n_robots}, "
                   f"{config.n_trials} trials, planner {config.planner.name}, reward "
-                  f"{config.reward}, seed {config.seed} -> {out}")
+                  f"{config.reward}, seed {config.seed} -> {args.out}")
 
     def progress(event: str, info: dict[str, Any]) -> None:
+        if event == "restart":  # under the folder's lock, before the run starts
+            if info["deleted"]:
+                console.print(f"--restart: deleted {info['deleted']} files of the earlier run")
+            return
         if event == "resume":  # after the folder's configuration and files were checked
             console.print(f"resuming the run in {info['out']} ({info['trials_done']} trial(s) "
                           "done; --restart to start over)")
@@ -338,30 +342,10 @@ def run(args: argparse.Namespace) -> int:
                           f"{s['model_data_s_median']:.1f}", f"{info['train_s']:.1f}")
         console.print(table)
 
-    from ionocraft.mbrl import REFERENCES
-
-    unknown = sorted(set(refs) - set(REFERENCES))
-    if unknown:  # checked before --restart deletes anything
-        raise ValueError(f"unknown reference(s) {unknown}; choose from {list(REFERENCES)}")
-    from ionocraft.runs import InconsistentRun, discard_run
-
-    def restart_error(exc: InconsistentRun) -> InconsistentRun:
-        return InconsistentRun(f"--restart: {exc}")
-
-    if args.restart:
-        try:  # before anything is created or deleted
-            discard_run(out, dry_run=True)
-        except InconsistentRun as exc:
-            raise restart_error(exc) from None
-    with FolderLock(out, "run folder"):
-        if args.restart:
-            gone = discard_run(out)
-            if gone:
-                console.print(f"--restart: deleted {len(gone)} files of the earlier run")
-        run_experiment(config, out, references=refs, keep_models=args.keep_models,
-                       progress=progress, resume=not args.restart,
-                       memory_limit_gb=args.memory_limit_gb, robot_workers=workers)
-        figs = plot_run([out], RunLayout(out).figures_dir)
+    out = run_experiment(config, args.out, references=refs, keep_models=args.keep_models,
+                         progress=progress, resume=not args.restart,
+                         restart=args.restart, resources=resources)
+    figs = plot_run([out], RunLayout(out).figures_dir)
     for f in figs:
         console.print(f"figure: {f}")
     return 0

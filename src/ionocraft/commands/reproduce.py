@@ -55,21 +55,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from ionocraft.runtime.files import import_kernels
-
-    import_kernels()  # a kernel cache path that is a file: a clear error, not a traceback
-    from ionocraft.experiments.reproduce import load_config, reproduce
+    from ionocraft import sim
+    from ionocraft.experiments.reproduce import reproduce
+    from ionocraft.experiments.reproduce_config import load_config
     from ionocraft.runtime.config import dumps_toml, to_dict
+    from ionocraft.runtime.resources import Resources
 
     if args.print_config:
         cfg = load_config(args.quick, args.config, beyond=args.beyond)
         print(dumps_toml(to_dict(cfg)))
         return 0
+    resources = Resources.resolve(getattr(args, "threads", None), args.robot_workers,
+                                  args.memory_limit_gb)
+    sim.kernels()  # compiled (or loaded) before the units run, announced once
     out = reproduce(args.out, quick=args.quick, beyond=args.beyond, config=args.config,
                     executor=args.executor, address=args.address, workers=args.workers,
-                    robot_workers=args.robot_workers,
-                    show_progress=not args.no_progress, only=args.only,
-                    memory_limit_gb=args.memory_limit_gb)
+                    resources=resources, show_progress=not args.no_progress,
+                    only=args.only)
     Console().print(f"report: [bold]{out / 'report.md'}[/] and {out / 'report.html'}; "
                     f"log: {out / 'run.log'}")
     return 0

@@ -9,7 +9,7 @@ trial, so a run that is stopped -- even by SIGKILL -- leaves complete files of t
 finished; ``resume=True`` (the CLI's default) continues such a run after checking that the
 files are complete and agree with each other (:class:`~ionocraft.runs.InconsistentRun` names
 the file that does not). While a run writes, the folder is locked: a second process is
-refused (:class:`~ionocraft.runtime.files.FolderLocked`). :func:`discard_run` (``--restart``)
+refused (:class:`~ionocraft.runtime.folders.FolderLocked`). :func:`discard_run` (``--restart``)
 deletes only the run's own files, after checking that config.json is a whole run
 configuration; anything else in the folder is kept. Figures are drawn from these files
 (:mod:`ionocraft.report.mbrl_plots`).
@@ -62,12 +62,10 @@ from ionocraft.runs import (
     read_run_config,
     write_csv,
 )
-from ionocraft.runtime.files import (
-    FolderLock,
-    atomic_write_text,
-    check_output_dir,
-    read_json,
-)
+from ionocraft.runtime.files import atomic_write_text
+from ionocraft.runtime.folders import FolderLock, check_output_dir
+from ionocraft.runtime.readers import read_json
+from ionocraft.runtime.resources import Resources
 
 Progress = Callable[[str, dict[str, Any]], None]
 
@@ -81,8 +79,14 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
                    references: Sequence[str] = REFERENCES, reference_trials: int | None = None,
                    oracle_trials: int = 1, keep_models: str = "last",
                    progress: Progress | None = None, resume: bool = False,
-                   memory_limit_gb: float | None = None, robot_workers: int = 1) -> Path:
+                   restart: bool = False, resources: Resources | None = None) -> Path:
     """Run ``config`` and its references, writing a run folder (:mod:`ionocraft.runs`).
+
+    The one place that validates, locks and restarts a run folder: the arguments and
+    ``config.check_runnable(resources)`` are checked first, then (``restart``) the folder's
+    earlier run, all before anything is created; then the folder is locked
+    (:class:`~ionocraft.runtime.folders.FolderLock`) for the whole run, the earlier run
+    discarded (``restart``) and the run resumed or started.
 
     Args:
         config: the MBRL run.
@@ -96,8 +100,9 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
         oracle_trials: flights per robot of the oracle MPC and of ``level`` (they plan with
             the simulator), >= 1.
         keep_models: ``"all"`` (every trial's model), ``"last"`` or ``"none"``.
-        progress: ``progress(event, info)`` callback (events ``resume`` -- a run in ``out``
-            checked and continued, ``reference``, ``trial``).
+        progress: ``progress(event, info)`` callback (events ``restart`` -- an earlier
+            run's files deleted, ``resume`` -- a run in ``out`` checked and continued,
+            ``reference``, ``trial``).
         resume: continue a run that was interrupted in ``out``: references already in
             ``references.csv`` and trials already in ``trials.csv`` (with their flights) are
             kept, the rest is run. Every trial depends only on the flights before it and on
@@ -107,11 +112,17 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
             naming the file. Starting from scratch (``resume=False``, or no config.json),
             an earlier run's files are deleted first (:func:`discard_run`), and files named
             like a run's without a config.json are refused rather than overwritten.
-        memory_limit_gb: see :meth:`~ionocraft.mbrl.MBRLConfig.check_runnable` (checked
-            before anything is written).
-        robot_workers: processes that share each trial's robots (see
-            :func:`~ionocraft.mbrl.trial.run_mbrl`); the files are the same, run_info.json
-            says how many. A run may resume with another number.
+        restart: start over (CLI ``--restart``): the earlier run's files in ``out`` are
+            deleted (:func:`discard_run`: only those; a non-empty folder whose config.json
+            is not a whole run configuration is refused, :class:`InconsistentRun`, before
+            anything is deleted or created).
+        resources: how the run may use the machine
+            (:class:`~ionocraft.runtime.resources.Resources`; default: resolved from the
+            environment and this machine): the device and memory ``config`` needs are
+            checked against it before anything is written; ``robot_workers`` processes share
+            each trial's robots (see :func:`~ionocraft.mbrl.trial.run_mbrl`) on its
+            ``threads``; the files are the same, run_info.json says how many robot workers.
+            A run may resume with another number.
     """
     from ionocraft.models import save_dynamics
     from ionocraft.runtime.config import ConfigError
@@ -131,20 +142,32 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
                                   or not 1 <= value <= config.LIMITS["n_trials"]):
             raise ConfigError(f"{key}: must be an integer in [1, {config.LIMITS['n_trials']}]"
                               f", got {value!r}")
-    config.check_runnable(memory_limit_gb)
+    if resources is None:  # a Python caller's edge: the environment and this machine
+        resources = Resources.resolve()
+    config.check_runnable(resources)
     from ionocraft.mbrl.trial import robot_shards
 
-    robot_shards(config.n_robots, robot_workers)  # a bad value fails before anything is written
+    robot_shards(config.n_robots, resources.robot_workers)  # fails before anything is written
+    if restart:
+        try:  # before anything is created or deleted
+            discard_run(out, dry_run=True)
+        except InconsistentRun as exc:
+            raise InconsistentRun(f"cannot restart (--restart): {exc}") from None
     out = check_output_dir(out, "output folder")
     with FolderLock(out, "run folder"):
+        if restart:
+            gone = discard_run(out)  # checked again, now that no other process can write
+            if progress:
+                progress("restart", {"out": str(out), "deleted": len(gone)})
         return _run_locked(config, out, list(references), reference_trials, oracle_trials,
-                           keep_models, progress, resume, save_dynamics, robot_workers)
+                           keep_models, progress, resume and not restart, save_dynamics,
+                           resources)
 
 
 def _run_locked(config: MBRLConfig, out: Path, references: list[str],
                 reference_trials: int | None, oracle_trials: int, keep_models: str,
                 progress: Progress | None, resume: bool, save_dynamics: Any,
-                robot_workers: int) -> Path:
+                resources: Resources) -> Path:
     layout = RunLayout(out)
     k_ref = max(1, config.n_trials) if reference_trials is None else reference_trials
     full_config = {"mbrl": config.to_dict(), "references": list(references),
@@ -177,7 +200,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
                             "python": platform.python_version(),
                             "torch": torch.__version__,
                             "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
-                            "robot_workers": robot_workers,
+                            "robot_workers": resources.robot_workers,
                             "started": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": {}}
     _atomic_write(layout.run_info, json.dumps(info, indent=2))
     ref_records: list[dict[str, Any]] = list(done_refs)
@@ -218,7 +241,8 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
 
     if not ref_records:
         write_csv(layout.references, [])
-    run = run_mbrl(config, on_trial=on_trial, start=start, workers=robot_workers)
+    run = run_mbrl(config, on_trial=on_trial, start=start, workers=resources.robot_workers,
+                   threads=resources.threads)
     if run.worker_peak_rss_mib:
         info["robot_worker_peak_rss_mib"] = [round(m, 1) for m in run.worker_peak_rss_mib]
     info["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")

@@ -9,9 +9,12 @@ and a rerun after an interruption reproduces exactly what an uninterrupted run w
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ionocraft.params import get_preset
+
+if TYPE_CHECKING:
+    from ionocraft.runtime.resources import Resources
 
 
 def controllability_unit(preset: str, depth: int, workdir: Path) -> dict[str, Any]:
@@ -84,20 +87,20 @@ results so that those depend only on the configuration (local == Ray == resumed)
 
 
 def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: int | None,
-              workdir: Path) -> dict[str, Any]:
+              workdir: Path, resources: Resources | None = None) -> dict[str, Any]:
     """One MBRL run (all trials for R robots, batched) with its reference controllers.
 
     Writes its tables, flights and models into ``workdir``; resumes from the last completed
-    trial found there. Returns the per-robot, per-trial records. The robots of each trial are
-    shared by ``IONOCRAFT_ROBOT_WORKERS`` processes (default 1; ``reproduce
-    --robot-workers``): an execution choice outside the unit's fingerprint, as the records
-    are the same.
+    trial found there. Returns the per-robot, per-trial records. ``resources``: the unit's
+    execution field (:attr:`~ionocraft.runtime.executor.Unit.resources`; ``reproduce
+    --robot-workers`` etc.), outside the unit's fingerprint, as the records are the same:
+    its ``robot_workers`` processes share each trial's robots (default: resolved from the
+    environment, as :func:`~ionocraft.experiments.mbrl.run_experiment` does).
     """
     from ionocraft.experiments.mbrl import run_experiment
     from ionocraft.mbrl import MBRLConfig
     from ionocraft.runs import RunLayout, read_csv
     from ionocraft.runtime.runner import unit_progress
-    from ionocraft.runtime.threads import robot_workers
 
     cfg = MBRLConfig.from_dict(config)
     n_refs = max(1, len(references))
@@ -116,7 +119,7 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
             unit_progress((n_refs + info["trial"] + 1) / total, note)
 
     run_experiment(cfg, workdir, references=references, reference_trials=reference_trials,
-                   progress=progress, resume=True, robot_workers=robot_workers())
+                   progress=progress, resume=True, resources=resources)
 
     def clean(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]

@@ -4,15 +4,17 @@ and :class:`PlannerConfig`, each checked when made."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from ionocraft.models import ModelConfig, TrainConfig, get_profile
 from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams, get_preset
 from ionocraft.planners import PLANNERS
 from ionocraft.rewards import get_reward
+
+if TYPE_CHECKING:
+    from ionocraft.runtime.resources import Resources
 
 CONDITIONS: dict[str, tuple[bool, bool]] = {
     "nominal": (False, False),
@@ -163,7 +165,8 @@ class MBRLConfig:
     :attr:`LIMITS`, the planner's options), each problem a
     :class:`~ionocraft.runtime.config.ConfigError` (a ``ValueError``) naming the key.
     Whether it can run *here* (the CUDA device exists, the run fits in memory) is
-    :meth:`check_runnable`, called before a run writes anything.
+    :meth:`check_runnable` against the resources resolved at the edge, called before a run
+    writes anything; the config itself reads no machine facts.
     """
 
     preset: str = "paper"
@@ -332,26 +335,20 @@ class MBRLConfig:
         train = 0 if self.oracle else r * e * self.train.batch_size * m.hidden * m.layers * 16
         return int(data + models + plan + train + 2**29)
 
-    def check_runnable(self, memory_limit_gb: float | None = None) -> None:
-        """Whether this configuration can run here, before anything is written: the CUDA
-        device exists (``torch.cuda``), and :meth:`memory_estimate_bytes` fits in
-        ``memory_limit_gb`` (default: the environment variable ``IONOCRAFT_MEMORY_LIMIT_GB``,
-        else this machine's memory; 0 = no check). Raises ``ConfigError`` naming the key."""
+    def check_runnable(self, resources: Resources) -> None:
+        """Whether this configuration can run with ``resources`` (resolved at the edge:
+        :meth:`~ionocraft.runtime.resources.Resources.resolve`), before anything is
+        written: the CUDA device exists, and :meth:`memory_estimate_bytes` fits in the
+        memory limit (none: no check). Raises ``ConfigError`` naming the key."""
 
         from ionocraft.runtime.config import ConfigError
 
-        dev, _, index = self.device.partition(":")
-        if dev == "cuda" and not self.oracle:
-            count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-            if int(index or 0) >= count:
-                have = (f"cuda:0 .. cuda:{count - 1}" if count else "no CUDA device")
-                raise ConfigError(f"device: {self.device!r} is not available here ({have}; "
-                                  "torch.cuda); use 'cpu'")
-        limit = self.memory_limit_bytes(memory_limit_gb)
-        if limit is None:
-            return
+        problem = None if self.oracle else resources.device_problem(self.device)
+        if problem is not None:
+            raise ConfigError(f"device: {problem}; use 'cpu'")
+        limit = resources.memory_limit_bytes
         need = self.memory_estimate_bytes()
-        if limit and need > limit:
+        if limit is not None and need > limit:
             raise ConfigError(
                 f"n_robots = {self.n_robots}, n_trials = {self.n_trials}, max_steps = "
                 f"{self.max_steps}, planner.n_candidates = {self.planner.n_candidates}, "
@@ -359,50 +356,6 @@ class MBRLConfig:
                 f"{need / 2**30:.1f} GiB of memory, more than the {limit / 2**30:.1f} GiB "
                 "available; make it smaller, or raise the limit (IONOCRAFT_MEMORY_LIMIT_GB, "
                 "ionocraft mbrl --memory-limit-gb; 0 = no check)")
-
-    @classmethod
-    def memory_limit_bytes(cls, memory_limit_gb: float | None = None) -> float | None:
-        """The memory a run may use, in bytes: ``memory_limit_gb``, else the environment
-        variable ``IONOCRAFT_MEMORY_LIMIT_GB``, else this machine's memory (0 if unknown);
-        None where the limit is 0 (no check). A bad value is a ``ConfigError``."""
-        import os
-
-        from ionocraft.runtime.config import ConfigError
-
-        if memory_limit_gb is None:
-            env = os.environ.get("IONOCRAFT_MEMORY_LIMIT_GB", "").strip()
-            try:
-                memory_limit_gb = float(env) if env else None
-            except ValueError:
-                raise ConfigError(f"IONOCRAFT_MEMORY_LIMIT_GB must be a number of GiB (0 = no "
-                                  f"check), got {env!r}") from None
-        if memory_limit_gb is not None and not memory_limit_gb >= 0:
-            raise ConfigError(f"memory limit must be >= 0 GiB (0 = no check), got "
-                              f"{memory_limit_gb!r}")
-        if memory_limit_gb == 0:
-            return None
-        return memory_limit_gb * 2**30 if memory_limit_gb is not None else cls._memory_here()
-
-    @staticmethod
-    def _memory_here() -> float:
-        """This machine's memory in bytes (or its cgroup's limit, if lower); 0 if unknown."""
-        import os
-
-        total = 0.0
-        try:
-            total = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-        except (ValueError, OSError, AttributeError):
-            pass
-        for path in ("/sys/fs/cgroup/memory.max",
-                     "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-            try:
-                with open(path) as fh:
-                    value = fh.read().strip()
-            except OSError:
-                continue
-            if value.isdigit() and 0 < int(value) < (total or float("inf")):
-                total = float(value)
-        return total
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

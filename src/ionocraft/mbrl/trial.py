@@ -350,7 +350,8 @@ class RobotPool:
 
 
 def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], None] | None
-             = None, start: MBRLRun | None = None, workers: int = 1) -> MBRLRun:
+             = None, start: MBRLRun | None = None, workers: int = 1,
+             threads: int | None = None) -> MBRLRun:
     """Trial 0 (random) then ``n_trials`` MPC trials, retraining after every trial.
 
     Args:
@@ -363,6 +364,8 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
             CPU only. An execution choice, not part of the experiment: the records are the
             same. The processes are spawned, so a script that calls this with
             ``workers > 1`` needs the usual ``if __name__ == "__main__":`` guard.
+        threads: the thread budget the workers share (default: the process's,
+            :func:`~ionocraft.runtime.threads.requested_threads`).
     """
     n_groups = len(robot_shards(config.n_robots, workers))  # checked before anything runs
     if n_groups > 1 and str(config.device) != "cpu":
@@ -374,7 +377,7 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
     done = len(run.flights)
     if done > config.n_trials:
         return run
-    pool = RobotPool(n_groups) if n_groups > 1 else None
+    pool = RobotPool(n_groups, threads) if n_groups > 1 else None
     try:
         for trial in range(done, config.n_trials + 1):
             res = (run_trial(config, trial, run.data) if pool is None

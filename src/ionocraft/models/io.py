@@ -29,7 +29,8 @@ from ionocraft.models.dynamics import LearnedDynamics
 from ionocraft.models.mlp import EnsembleMLP, MLPSpec
 from ionocraft.models.normalize import Normalizer
 from ionocraft.params import N_STATES
-from ionocraft.runtime.files import CorruptFile, atomic_write_bytes, read_bytes, read_text
+from ionocraft.runtime.files import CorruptFile, atomic_write_bytes
+from ionocraft.runtime.readers import read_bytes, read_text
 from ionocraft.seeding import torch_seeded
 
 FORMAT = "ionocraft.learned_dynamics"

@@ -245,7 +245,8 @@ def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]
 def load_toml(path: str | Path) -> dict[str, Any]:
     """A TOML file as a dict; a missing, unreadable, non-UTF-8 or invalid file is a
     :class:`ConfigError` naming it."""
-    from ionocraft.runtime.files import CorruptFile, read_text
+    from ionocraft.runtime.files import CorruptFile
+    from ionocraft.runtime.readers import read_text
 
     path = Path(path)
     if not path.exists():

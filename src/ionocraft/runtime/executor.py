@@ -14,13 +14,16 @@ share of the thread budget (:func:`ionocraft.runtime.threads.share`), never all 
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+if TYPE_CHECKING:
+    from ionocraft.runtime.resources import Resources
 
 @dataclass(frozen=True)
 class Unit:
@@ -31,6 +34,12 @@ class Unit:
     kwargs: dict[str, Any] = field(default_factory=dict)
     cost: float = 1.0
     """Relative expected run time, for the progress estimate."""
+    resources: Resources | None = None
+    """The execution field: how the unit may use the machine (threads, robot workers,
+    memory, devices), handed to ``fn`` as ``resources=`` where ``fn`` takes that argument.
+    Not part of the unit's fingerprint (:func:`~ionocraft.runtime.runner.unit_fingerprint`
+    reads ``fn`` and ``kwargs`` only): how a unit runs does not change its result. Each
+    executor hands its workers their share (:meth:`Executor.prepare`)."""
 
 
 def resolve(path: str) -> Callable[..., dict[str, Any]]:
@@ -69,11 +78,21 @@ def peak_rss_mib() -> float:
 def run_unit(unit: Unit, workdir: str) -> dict[str, Any]:
     """Execute one unit (in whatever process this is called), holding the advisory lock of
     its ``workdir``: a second process that runs the same unit at the same time is refused
-    (:class:`~ionocraft.runtime.files.FolderLocked`, naming the holder)."""
-    from ionocraft.runtime.files import FolderLock
+    (:class:`~ionocraft.runtime.folders.FolderLocked`, naming the holder)."""
+    from ionocraft.runtime.folders import FolderLock
 
+    fn = resolve(unit.fn)
+    execution = {}
+    if unit.resources is not None and _takes_resources(fn):
+        execution["resources"] = unit.resources
     with FolderLock(workdir, f"folder of unit {unit.key}"):
-        return resolve(unit.fn)(**unit.kwargs, workdir=Path(workdir))
+        return fn(**unit.kwargs, **execution, workdir=Path(workdir))
+
+
+def _takes_resources(fn: Callable[..., Any]) -> bool:
+    import inspect
+
+    return "resources" in inspect.signature(fn).parameters
 
 
 _CHILD_PEAKS_MIB: list[float] = []
@@ -153,30 +172,40 @@ class ProcessExecutor:
 
     Args:
         workers: processes at once (default: the thread budget divided by
-            ``robot_workers``, at least 1).
+            ``resources.robot_workers``, at least 1).
         threads: threads per process (default: budget // workers, at least 1).
-        robot_workers: processes each MBRL unit starts for its robots (``--robot-workers``);
-            they count against the budget, so by default workers x robot_workers <= budget.
+        resources: the budget (``threads``) and the processes each MBRL unit starts for its
+            robots (``robot_workers``, ``--robot-workers``), which count against the budget,
+            so by default workers x robot_workers <= budget (default: resolved from the
+            environment). A unit's own :attr:`Unit.resources` get this executor's
+            ``threads`` per process.
     """
 
     name = "processes"
 
     def __init__(self, workers: int | None = None, threads: int | None = None,
-                 robot_workers: int = 1) -> None:
-        from ionocraft.runtime.threads import requested_threads, share
+                 resources: Resources | None = None) -> None:
+        from ionocraft.runtime.resources import Resources
 
-        budget = requested_threads()
-        if int(robot_workers) < 1:
-            raise ValueError(f"robot_workers must be >= 1, got {robot_workers}")
+        if resources is None:
+            resources = Resources.resolve(cuda=False)
+        budget, robot_workers = resources.threads, resources.robot_workers
         self.workers = (int(workers) if workers is not None
                         else max(1, budget // int(robot_workers)))
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self.threads = int(threads) if threads is not None else share(self.workers)
+        self.threads = (int(threads) if threads is not None
+                        else max(1, budget // self.workers))
         if self.threads < 1:
             raise ValueError(f"threads per worker must be >= 1, got {threads}")
         self.timings: dict[str, UnitTiming] = {}
         self._pool: Any = None
+
+    def prepare(self, unit: Unit) -> Unit:
+        """``unit`` as a worker runs it: its resources with this executor's threads."""
+        if unit.resources is None:
+            return unit
+        return dataclasses.replace(unit, resources=unit.resources.with_threads(self.threads))
 
     def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
         import multiprocessing
@@ -190,7 +219,8 @@ class ProcessExecutor:
             max_workers=min(self.workers, len(ordered)),
             mp_context=multiprocessing.get_context("spawn"),
             initializer=init_worker, initargs=(self.threads,), max_tasks_per_child=1)
-        pending = {self._pool.submit(timed_run_unit, unit, workdir, self.name): unit
+        pending = {self._pool.submit(timed_run_unit, self.prepare(unit), workdir,
+                                     self.name): unit
                    for unit, workdir in ordered}
         try:
             while pending:
@@ -219,6 +249,16 @@ class ProcessExecutor:
             pool.shutdown(wait=True)
 
 
+def run_unit_measured(unit: Unit, workdir: str, executor: str, threads: int
+                      ) -> tuple[dict[str, Any], UnitTiming]:
+    """:func:`timed_run_unit` on another machine (a Ray worker): the unit's resources with
+    ``threads`` and this machine's memory and CUDA devices."""
+    if unit.resources is not None:
+        unit = dataclasses.replace(unit,
+                                   resources=unit.resources.measured_here().with_threads(threads))
+    return timed_run_unit(unit, workdir, executor)
+
+
 class RayExecutor:
     """Runs units as Ray tasks (``pip install 'ionocraft[ray]'``).
 
@@ -230,7 +270,9 @@ class RayExecutor:
             (:func:`~ionocraft.runtime.threads.worker_env`), not the node's core count.
             :func:`make_executor` reserves one per robot worker (``--robot-workers``).
 
-    The workdir paths must be on storage the workers share (true for a local instance).
+    The workdir paths must be on storage the workers share (true for a local instance). A
+    unit's :attr:`Unit.resources` travel with it; the worker measures its own machine's
+    memory and CUDA devices (:meth:`~ionocraft.runtime.resources.Resources.measured_here`).
     """
 
     name = "ray"
@@ -252,21 +294,17 @@ class RayExecutor:
             else:
                 kwargs["num_cpus"] = num_cpus
             ray.init(**kwargs)
-        import os
+        from ionocraft.runtime.threads import worker_env
 
-        from ionocraft.runtime.threads import ROBOT_WORKERS_ENV, worker_env
-
-        threads = max(1, int(cpus_per_unit))
-        env = worker_env(threads)
-        if os.environ.get(ROBOT_WORKERS_ENV):  # --robot-workers reaches remote units too
-            env[ROBOT_WORKERS_ENV] = os.environ[ROBOT_WORKERS_ENV]
+        self.threads = max(1, int(cpus_per_unit))
         self._remote = ray.remote(num_cpus=cpus_per_unit,
-                                  runtime_env={"env_vars": env})(timed_run_unit)
+                                  runtime_env={"env_vars": worker_env(self.threads)}
+                                  )(run_unit_measured)
         self.timings: dict[str, UnitTiming] = {}
 
     def map(self, jobs: Iterable[tuple[Unit, str]]) -> Iterator[tuple[Unit, dict[str, Any]]]:
         ray = self._ray
-        pending = {self._remote.remote(unit, workdir, self.name): unit
+        pending = {self._remote.remote(unit, workdir, self.name, self.threads): unit
                    for unit, workdir in jobs}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -285,11 +323,12 @@ EXECUTORS = ("local", "processes", "ray")
 
 
 def make_executor(name: str, address: str | None = None, workers: int | None = None,
-                  robot_workers: int = 1) -> Executor:
+                  resources: Resources | None = None) -> Executor:
     """``local`` (this process), ``processes`` (``workers`` local processes, each its share
-    of the threads) or ``ray`` (at ``address``). ``robot_workers``: the processes each MBRL
-    unit starts for its robots; ``processes`` runs budget // robot_workers units at once by
-    default and Ray reserves that many CPUs per unit, so the cores are not oversubscribed."""
+    of the threads) or ``ray`` (at ``address``). ``resources``: the thread budget and the
+    processes each MBRL unit starts for its robots (``robot_workers``); ``processes`` runs
+    budget // robot_workers units at once by default and Ray reserves that many CPUs per
+    unit, so the cores are not oversubscribed (default: resolved from the environment)."""
     if address and name != "ray":
         raise ValueError("--address only applies to --executor ray")
     if workers is not None and name != "processes":
@@ -297,7 +336,8 @@ def make_executor(name: str, address: str | None = None, workers: int | None = N
     if name == "local":
         return LocalExecutor()
     if name == "processes":
-        return ProcessExecutor(workers, robot_workers=robot_workers)
+        return ProcessExecutor(workers, resources=resources)
     if name == "ray":
+        robot_workers = resources.robot_workers if resources is not None else 1
         return RayExecutor(address, cpus_per_unit=float(robot_workers))
     raise ValueError(f"unknown executor {name!r}; choose from {EXECUTORS}")

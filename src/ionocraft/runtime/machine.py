@@ -5,10 +5,15 @@ figures of the machine, so benchmarks and run folders name both: :func:`describe
 CPU model, torch's CPU capability (``torch.backends.cpu.get_cpu_capability()``: the ATen
 kernel family in use, ``DEFAULT``, ``AVX2`` or ``AVX512`` on x86, lowered by
 ``ATEN_CPU_CAPABILITY``) and the matrix-unit features the CPU reports.
+
+The facts a run is checked against before it starts -- the memory it may use
+(:func:`memory_bytes`, capped by the cgroup) and the CUDA devices (:func:`cuda_devices`) --
+are measured here too, once, by :meth:`ionocraft.runtime.resources.Resources.resolve`.
 """
 
 from __future__ import annotations
 
+import os
 import platform
 from pathlib import Path
 
@@ -51,3 +56,28 @@ def cpu_capability() -> str:
 def describe() -> dict[str, object]:
     """{"cpu", "cpu_capability", "cpu_flags"} of this process."""
     return {"cpu": cpu_model(), "cpu_capability": cpu_capability(), "cpu_flags": cpu_flags()}
+
+
+def memory_bytes() -> float:
+    """This machine's memory in bytes (physical pages x page size), or its cgroup's memory
+    limit (``memory.max`` / ``memory.limit_in_bytes``) where that is lower; 0 if unknown."""
+    total = 0.0
+    try:
+        total = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        pass
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            value = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if value.isdigit() and 0 < int(value) < (total or float("inf")):
+            total = float(value)
+    return total
+
+
+def cuda_devices() -> int:
+    """CUDA devices torch can use here (0 without CUDA); imports torch."""
+    import torch
+
+    return int(torch.cuda.device_count()) if torch.cuda.is_available() else 0

@@ -36,7 +36,8 @@ def unit_progress(fraction: float, note: str = "") -> None:
 
 def setup_logging(out: Path, verbose: bool = False) -> Path:
     """Log to ``<out>/run.log`` (always DEBUG) and stderr (WARNING unless verbose)."""
-    from ionocraft.runtime.files import OutputPathError, check_output_dir
+    from ionocraft.runtime.files import OutputPathError
+    from ionocraft.runtime.folders import check_output_dir
 
     check_output_dir(out)
     path = out / "run.log"

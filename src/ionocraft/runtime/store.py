@@ -28,9 +28,8 @@ from ionocraft.runtime.files import (
     atomic_write_text,
     checksum,
     jsonable,
-    read_json,
-    read_json_object,
 )
+from ionocraft.runtime.readers import read_json, read_json_object
 
 _jsonable = jsonable  # the name older code imported
 

@@ -16,7 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ionocraft.runtime.files import atomic_write_text, read_csv_rows
+from ionocraft.runtime.files import atomic_write_text
+from ionocraft.runtime.readers import read_csv_rows
 
 
 def csv_text(rows: Sequence[dict[str, Any]]) -> str:
