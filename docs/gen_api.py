@@ -25,6 +25,7 @@ MODULES = [
     "ionocraft.control", "ionocraft.control.yaw_limit", "ionocraft.analysis.controllability",
     "ionocraft.analysis.lie",
     "ionocraft.analysis.oscillation", "ionocraft.analysis.mbrl_runs", "ionocraft.report.plots",
+    "ionocraft.runtime.resources",
 ]
 OUT = Path(__file__).with_name("api.md")
 _ROLE = re.compile(r":(?:py:)?[a-z]+:`~?([^`]+)`")

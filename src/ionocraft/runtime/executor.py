@@ -5,6 +5,9 @@ A :class:`Unit` names a function by import path (``"package.module:function"``) 
 its JSON-serialisable keyword arguments, so it can be shipped to another process or machine
 and run there with exactly the same inputs: results do not depend on the executor. The
 function receives ``workdir`` (a folder for its own checkpoints) and returns a JSON-ready dict.
+How it may use the machine travels beside the arguments, in the unit's execution field
+:attr:`Unit.resources` (a :class:`~ionocraft.runtime.resources.Resources`, handed to
+functions that take ``resources``), outside its fingerprint, never through ``os.environ``.
 
 Every executor records each unit's wall time and the peak memory (resident set) of the
 process that ran it in ``timings`` (key -> :class:`UnitTiming`). Parallel workers get their
@@ -38,8 +41,9 @@ class Unit:
     """The execution field: how the unit may use the machine (threads, robot workers,
     memory, devices), handed to ``fn`` as ``resources=`` where ``fn`` takes that argument.
     Not part of the unit's fingerprint (:func:`~ionocraft.runtime.runner.unit_fingerprint`
-    reads ``fn`` and ``kwargs`` only): how a unit runs does not change its result. Each
-    executor hands its workers their share (:meth:`Executor.prepare`)."""
+    reads ``fn`` and ``kwargs`` only): how a unit runs does not change its result. A process
+    pool's worker gets its share of the threads (:meth:`ProcessExecutor.prepare`), a Ray
+    worker its own machine's facts (:func:`run_unit_measured`)."""
 
 
 def resolve(path: str) -> Callable[..., dict[str, Any]]:

@@ -5,16 +5,13 @@ that share each MBRL trial's robots, the memory it may use, the CUDA devices the
 :class:`Resources`, resolved once at the edge (the CLI commands, or a Python entry point
 called without one) from flags, then environment variables, then the machine:
 
-=================  ====================  ===========================  ===================
-field              flag                  environment                  else
-=================  ====================  ===========================  ===================
-``threads``        ``--threads``         ``IONOCRAFT_THREADS``        CPUs this process
-                                                                      may use
-``robot_workers``  ``--robot-workers``   ``IONOCRAFT_ROBOT_WORKERS``  1
-memory limit       ``--memory-limit-gb`` ``IONOCRAFT_MEMORY_LIMIT_GB`` this machine's
-                                                                      memory (cgroup)
-``cuda_devices``   --                    --                           ``torch.cuda``
-=================  ====================  ===========================  ===================
+* ``threads``: ``--threads``, else ``IONOCRAFT_THREADS``, else the CPUs this process may
+  use (:func:`~ionocraft.runtime.threads.available_cpus`: affinity and cgroup quota);
+* ``robot_workers``: ``--robot-workers``, else ``IONOCRAFT_ROBOT_WORKERS``, else 1;
+* the memory limit: ``--memory-limit-gb``, else ``IONOCRAFT_MEMORY_LIMIT_GB``, else this
+  machine's memory (:func:`~ionocraft.runtime.machine.memory_bytes`, capped by the cgroup);
+  0 = no check;
+* ``cuda_devices``: what ``torch.cuda`` sees (:func:`~ionocraft.runtime.machine.cuda_devices`),
 
 and passed down explicitly: to :func:`~ionocraft.experiments.mbrl.run_experiment`, to the
 executors, and to units of work through their execution field

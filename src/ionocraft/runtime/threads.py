@@ -33,8 +33,9 @@ from pathlib import Path
 
 ENV_OVERRIDE = "IONOCRAFT_THREADS"
 ROBOT_WORKERS_ENV = "IONOCRAFT_ROBOT_WORKERS"
-"""Processes that share each MBRL trial's robots inside one unit of ``ionocraft reproduce``
-(``--robot-workers``); read by the unit wherever it runs, like ``IONOCRAFT_THREADS``."""
+"""Processes that share each MBRL trial's robots (``--robot-workers``, where the flag is not
+given): read once at the edge into :class:`~ionocraft.runtime.resources.Resources`, which
+carries it to the units."""
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
                "NUMBA_NUM_THREADS")
 
