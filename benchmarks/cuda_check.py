@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     from ionocraft.bench.planning import bench_planning, bench_training
     from ionocraft.mbrl import MBRLConfig
     from ionocraft.mbrl.trial import run_trial
+    from ionocraft.models import Transitions
     from ionocraft.runtime.machine import describe
 
     torch.backends.cuda.matmul.allow_tf32 = False  # float32 means float32
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     robots, steps = (4, 60) if quick else (25, 1000)
     config = MBRLConfig(n_robots=robots, n_trials=1, max_steps=steps, seed=0)
     first = run_trial(config, 0, [])
-    data = [first.flights.transitions(j) for j in range(robots)]
+    data = [Transitions.from_rollout(first.flights, j) for j in range(robots)]
     t1 = time.perf_counter()
     on_cpu = _trial(config, data, "cpu")
     cpu_s = time.perf_counter() - t1
