@@ -104,7 +104,8 @@ def _public(module: object) -> list[str]:
     names = getattr(module, "__all__", None)
     if names is None:
         names = [n for n, v in vars(module).items() if not n.startswith("_")
-                 and (inspect.isfunction(v) or inspect.isclass(v))
+                 and (inspect.isclass(v)  # functions, also under lru_cache & co.
+                      or (callable(v) and inspect.isfunction(inspect.unwrap(v))))
                  and getattr(v, "__module__", None) == module.__name__]  # type: ignore
     return sorted(names, key=str.lower)
 

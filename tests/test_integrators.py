@@ -51,3 +51,23 @@ def test_unknown_integrator_raises():
     with pytest.raises(ValueError, match="unknown integrator"):
         integrate(rhs_into, np.zeros((1, 12)), np.zeros((1, 4)), pack_params(PHYSICAL),
                   1e-3, 1, "leapfrog")
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_out_of_place_step_is_the_in_place_stepper(method, rng):
+    """The out-of-place stepper (the torch rollout's) takes the same operations as
+    euler_step / rk4_step: bit-identical on NumPy rows, and its input is left untouched."""
+    from ionocraft.integrators import euler_step, out_of_place_step, rk4_step
+
+    x0 = random_states(rng, 7, angle=0.4, rate=3.0).T.copy()  # (12, B) rows
+    u = rng.uniform(0, 0.4e-3, size=(4, 7))
+    p = pack_params(PHYSICAL).T
+    rows = [r.copy() for r in x0]
+    new = out_of_place_step(rhs_into, rows, u, p, 1e-3, method)
+    np.testing.assert_array_equal(np.array(rows), x0)
+    x = x0.copy()
+    {"euler": euler_step, "rk4": rk4_step}[method](rhs_into, x, u, p, 1e-3,
+                                                   np.empty((5, *x.shape)))
+    np.testing.assert_array_equal(np.array(new), x)
+    with pytest.raises(ValueError, match="unknown integrator"):
+        out_of_place_step(rhs_into, rows, u, p, 1e-3, "leapfrog")

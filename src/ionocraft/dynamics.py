@@ -31,6 +31,7 @@ Packed per-robot parameters ``p`` (length ``N_PACKED``):
 
 from __future__ import annotations
 
+import functools
 import types
 from typing import TYPE_CHECKING, Any
 
@@ -173,8 +174,10 @@ def state_derivative(x: NDArray[np.float64], u: NDArray[np.float64],
     return out.T[0] if single else out.T.copy()
 
 
+@functools.cache
 def torch_rhs() -> Any:
-    """``rhs_into`` with torch's ``sin``/``cos``: the same equations on torch tensors."""
+    """``rhs_into`` with torch's ``sin``/``cos``: the same equations on torch tensors (built
+    once per process; every torch path shares this one function)."""
     import torch
 
     globs = dict(rhs_into.__globals__)

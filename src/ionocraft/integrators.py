@@ -10,11 +10,15 @@ Each stepper advances ``x`` in place by ``dt`` under a zero-order-held input ``u
 steppers index the leading axis only, so the same source runs on struct-of-arrays NumPy
 batches (``x`` of shape (12, B)) and, compiled by Numba, on one robot's (12,) vector.
 ``work`` is scratch space of shape (5, *x.shape).
+
+:func:`out_of_place_step` takes the same stages without writing into its arguments: it
+returns the new state as a list of rows, so a torch rollout can be differentiated by autograd
+(in-place writes into tensors that autograd still needs would break the backward pass).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -56,6 +60,32 @@ def rk4_step(rhs: Rhs, x: Any, u: Any, p: Any, dt: float, work: Any) -> None:
     sixth = dt / 6.0
     for i in range(n):
         x[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+def out_of_place_step(rhs: Rhs, x: Sequence[Any], u: Any, p: Any, dt: float,
+                      method: str = "rk4") -> list[Any]:
+    """One step of ``method`` (``"euler"`` or ``"rk4"``) of size ``dt`` (s), out of place.
+
+    ``x``: the state as a sequence of rows (e.g. 12 torch tensors of shape (B,)); returns the
+    new rows. The same operations, in the same order, as :func:`euler_step` /
+    :func:`rk4_step`, so the result is bit-identical to theirs.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown integrator {method!r}; choose from {sorted(METHODS)}")
+    n = len(x)
+    k1: list[Any] = [None] * n
+    rhs(k1, x, u, p)
+    if method == "euler":
+        return [x[i] + dt * k1[i] for i in range(n)]
+    half = 0.5 * dt
+    k2: list[Any] = [None] * n
+    rhs(k2, [x[i] + half * k1[i] for i in range(n)], u, p)
+    k3: list[Any] = [None] * n
+    rhs(k3, [x[i] + half * k2[i] for i in range(n)], u, p)
+    k4: list[Any] = [None] * n
+    rhs(k4, [x[i] + dt * k3[i] for i in range(n)], u, p)
+    sixth = dt / 6.0
+    return [x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(n)]
 
 
 def integrate(rhs: Rhs, x: NDArray[np.float64], u: NDArray[np.float64],

@@ -105,7 +105,7 @@ def advance_torch(x: Any, u: Any, p: Any, dt: float, n_sub: int, method: str = "
     from ionocraft.dynamics import torch_rhs
 
     stepper = {"euler": integrators.euler_step, "rk4": integrators.rk4_step}[method]
-    rhs = _TORCH_RHS.get("rhs") or _TORCH_RHS.setdefault("rhs", torch_rhs())
+    rhs = torch_rhs()
     xs = x.T.contiguous().clone()
     us = u.T.contiguous()
     ps = p.T.contiguous()
@@ -115,9 +115,6 @@ def advance_torch(x: Any, u: Any, p: Any, dt: float, n_sub: int, method: str = "
     for _ in range(n_sub):
         stepper(rhs, xs, us, ps, dt, work)
     return xs.T
-
-
-_TORCH_RHS: dict[str, Any] = {}
 
 
 class SimulationError(FloatingPointError):
