@@ -29,6 +29,8 @@ MAKE_GENERATORS = [[0.9700530018065531, 0.707819864399788],
 LABELLED_EPS = [0.9693695274366155, 0.6661977391519971, 0.634925130176376]
 LABELLED_INT = [0.2332416477766761, 0.24841195461921406]
 LABELLED_NAME = [0.847810399921624, 0.8792878440928465]
+FLIGHT_RNGS = [[0.25000270888239073, 0.14131030167657022],
+               [0.32372463142587726, 0.505398244137023]]
 TORCH_SEEDED_9 = [0.24627607558299358, 0.8391716476108387]
 
 
@@ -119,3 +121,11 @@ def test_importing_seeding_loads_no_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip() == "False", out.stdout + out.stderr
+
+
+def test_flight_streams_are_pinned_and_do_not_depend_on_the_count():
+    """The yaw-limit robustness flights: flight k's stream is a function of (seed, k)."""
+    assert [g.random(2).tolist() for g in seeding.flight_rngs(7, 2)] == FLIGHT_RNGS
+    assert [g.random(2).tolist() for g in seeding.flight_rngs(7, 5)[:2]] == FLIGHT_RNGS
+    assert (seeding.flight_rngs(7, 1)[0].random(2).tolist()
+            == seeding.labelled_rng(7, "yaw-limit flight 0").random(2).tolist())

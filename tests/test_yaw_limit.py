@@ -12,7 +12,8 @@ import torch
 
 from ionocraft.control import yaw_limit as yl
 from ionocraft.control.periodic import PeriodicPattern, PeriodicPatternController
-from ionocraft.params import PAPER, PHI, PHYSICAL, PSI, THETA
+from ionocraft.control.yaw_limit import shooting
+from ionocraft.params import PAPER, PHI, PHYSICAL, PSI, THETA, get_preset
 from ionocraft.robots import RobotBatch
 from ionocraft.sim import BatchSimulator
 
@@ -102,10 +103,10 @@ def test_slsqp_with_batched_jacobian_finds_bang_bang_rest_to_rest():
         end = ctrl[-1]
         return torch.stack((end[THETA] * 1e2, end[10], end[PHI], end[9]))
 
-    prob = yl._Problem(fn, 4)
+    prob = shooting._Problem(fn, 4)
     z0 = np.random.default_rng(1).uniform(-0.2, 0.2, 2 * n)
-    z = yl._slsqp(prob, z0, 2 * n, 2 * n, 1.0, slice(1, 4), slice(4, 4),
-                  [(-1.0, 1.0)] * (2 * n), None, 100)
+    z = shooting._slsqp(prob, z0, 2 * n, 2 * n, 1.0, slice(1, 4), slice(4, 4),
+                        [(-1.0, 1.0)] * (2 * n), None, 100)
     best = np.array([[1.0, -1.0]] * (n // 2) + [[-1.0, 1.0]] * (n // 2)).reshape(-1)
     np.testing.assert_allclose(z, best, atol=1e-6)
     f_best = yl.forces_from_differentials(torch.tensor(best.reshape(1, n, 2)),
@@ -210,7 +211,7 @@ def test_small_angle_theory_against_the_optimiser(small_paper):
 def test_verified_pattern_stays_in_its_window(which, request):
     r = request.getfixturevalue(which)
     big_l = math.radians(r.window_deg)
-    params = yl.get_preset(r.preset)
+    params = get_preset(r.preset)
     n = int(round(r.horizon_s / params.control_dt_s))
     sched = r.pattern.schedule(n)
     sim = BatchSimulator(params, noise_std=0.0)
@@ -266,6 +267,53 @@ def test_robustness_reports_crashes_yaw_and_null(small_paper):
         assert 0 <= out[key]["crash_rate"] <= 1
         assert math.isfinite(out[key]["yaw_deg_s_all"])
     assert out["nominal_deg_s"] > 0 and out["n_flights"] == 4
+
+
+def test_noisy_flights_have_one_stream_each(small_paper):
+    """Flight k's noise depends on (seed, k) only: the first two of four flights are the two
+    flights of a batch of two, and the tracked flight k meets the same noise as its null."""
+    from ionocraft.control.yaw_limit.verify import noisy_flights
+
+    def ctl():
+        return PeriodicPatternController(small_paper.pattern.schedule(60), None, PAPER)
+
+    four = noisy_flights(PAPER, ctl(), 4, 5, 60)
+    two = noisy_flights(PAPER, ctl(), 2, 5, 60)
+    np.testing.assert_array_equal(four.states[:2], two.states)
+    assert not np.array_equal(four.states[0], four.states[1])
+    other = noisy_flights(PAPER, ctl(), 2, 6, 60)
+    assert not np.array_equal(other.states, two.states)
+
+
+def test_crashed_flights_end_there_and_count(small_paper):
+    """Under heavy noise every flight crashes (ATTITUDE, or SINGULAR past the Euler
+    singularity): no exception, the flight ends at the crash (no parked robot flies on)."""
+    from dataclasses import replace
+
+    from ionocraft.control.yaw_limit.verify import noisy_flights
+    from ionocraft.rollout import StopReason
+
+    loud = replace(PAPER, noise_std=0.5)
+    ctl = PeriodicPatternController(np.full((1, 4), PAPER.hover_force_N), None, loud)
+    flight = noisy_flights(loud, ctl, 6, 0, 50)
+    assert flight.crashed.all()
+    assert set(flight.stop.tolist()) <= {StopReason.ATTITUDE, StopReason.SINGULAR}
+    for r in range(6):
+        assert np.isnan(flight.states[r, flight.steps[r] + 1:]).all()
+    out = yl.robustness(loud, small_paper.pattern, n_flights=6, seed=0, horizon_steps=50)
+    assert out["tracked"]["crash_rate"] == out["null"]["crash_rate"] == 1.0
+    assert math.isnan(out["tracked"]["yaw_deg_s_survivors"])
+    assert out["null"]["first_crash_s"] > 0
+
+
+def test_fly_refuses_a_schedule_that_leaves_the_model():
+    """Full pitch torque for 3 s carries the paper robot through 90 deg pitch: the noise-free
+    verification flight says so instead of returning a broken trajectory."""
+    from ionocraft.sim import SimulationError
+
+    hi = PAPER.max_force_N
+    with pytest.raises(SimulationError, match="left the model's domain"):
+        yl.fly(PAPER, np.tile([[0.0, 0.0, hi, hi]], (300, 1)))
 
 
 # -------------------------------------------------------------------------------- bad input

@@ -15,6 +15,9 @@ names.
   given seed.
 * Lie-bracket experiments (:mod:`ionocraft.experiments.lie_table`): :func:`labelled_rng` --
   a group's NumPy stream keyed by the CRC-32 of its label (``eps=0.080000``, or a name).
+* Yaw-limit robustness flights (:mod:`ionocraft.control.yaw_limit.verify`):
+  :func:`flight_rngs` -- flight k's stream is :func:`labelled_rng` of (seed,
+  ``yaw-limit flight k``), so a flight's noise does not depend on how many fly.
 * Model training (:mod:`ionocraft.models.train`): :func:`as_torch_generator` -- a given
   generator, or one seeded with an int (:func:`torch_seeded`).
 
@@ -106,5 +109,12 @@ def labelled_rng(seed: int, tag: float | str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key,)))
 
 
-__all__ = ["as_torch_generator", "labelled_rng", "make_generators", "np_rng",
+def flight_rngs(seed: int, n_flights: int,
+                label: str = "yaw-limit flight") -> list[np.random.Generator]:
+    """One NumPy generator per flight: flight k's is :func:`labelled_rng` (``seed``,
+    ``f"{label} {k}"``), a function of the seed and k alone (not of ``n_flights``)."""
+    return [labelled_rng(seed, f"{label} {k}") for k in range(int(n_flights))]
+
+
+__all__ = ["as_torch_generator", "flight_rngs", "labelled_rng", "make_generators", "np_rng",
            "robot_generators", "seed_sequence", "torch_generator", "torch_seeded"]
