@@ -68,10 +68,23 @@ one configuration path of ``ionocraft mbrl`` (issue 12: CEM's default of 100 can
 everywhere, the Euler-angle singularity a stop reason in every experiment)."""
 
 
+UNIT_VERSIONS: dict[str, int] = {"ionocraft.experiments.units:yaw_limit_unit": 3}
+"""Functions whose numbers changed after :data:`RESULTS_VERSION`, with their own version, so
+only their stored results are refused. 3 (the yaw limit): the robustness flights fly through
+``rollout()`` with one noise stream per flight, where one generator served all flights (the
+noise-free results are identical)."""
+
+
+def results_version(fn: str) -> int:
+    """The results version of unit function ``fn`` (``module:function``)."""
+    return UNIT_VERSIONS.get(fn, RESULTS_VERSION)
+
+
 def unit_fingerprint(unit: Unit) -> str:
     """The fingerprint a unit's stored result carries: its function, its arguments and
-    :data:`RESULTS_VERSION`."""
-    return fingerprint({"fn": unit.fn, "kwargs": unit.kwargs, "version": RESULTS_VERSION})
+    its results version (:func:`results_version`)."""
+    return fingerprint({"fn": unit.fn, "kwargs": unit.kwargs,
+                        "version": results_version(unit.fn)})
 
 
 def run_units(units: Sequence[Unit], store: UnitStore,
