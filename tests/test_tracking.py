@@ -121,7 +121,7 @@ def closed():
 def test_a_closed_orbit_is_tracked_exactly_past_the_first_period(closed):
     """Nominal robot, no noise: three periods past the start-up the tracked flight is the
     open-loop schedule's flight (the reference folds back into the period, the PD stays 0)."""
-    from ionocraft.control.yaw_limit import fly
+    from ionocraft.control.yaw_limit import fly_schedule
 
     robot = RobotBatch.nominal(PAPER, 1)
     pl = PatternTracking(TrueDynamics(PAPER, robot), pattern=closed)
@@ -132,7 +132,7 @@ def test_a_closed_orbit_is_tracked_exactly_past_the_first_period(closed):
     for _ in range(n):
         states.append(sim.step(pl.plan(sim.state))[0].copy())
     assert pl.orbit_gap < 1e-9
-    open_loop = fly(PAPER, closed.schedule(n))["ctrl"]
+    open_loop = fly_schedule(PAPER, closed.schedule(n))["ctrl"]
     np.testing.assert_allclose(np.array(states)[:, 3:6], open_loop[:, 3:6], atol=1e-9)
     assert abs(open_loop[-1, 3]) > 0          # it yaws
 

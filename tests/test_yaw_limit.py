@@ -40,7 +40,7 @@ def test_torch_rollout_is_the_simulator(params, rng):
 
 def test_fly_substep_replay_matches_simulator():
     sched = np.tile([[5e-4, 1e-4, 2e-4, 4e-4]], (30, 1))
-    out = yl.fly(PHYSICAL, sched)
+    out = yl.fly_schedule(PHYSICAL, sched)
     assert out["ctrl"].shape == (31, 12) and out["sub"].shape == (300, 2)
     assert out["substep_gap"] == 0.0
 
@@ -111,7 +111,7 @@ def test_slsqp_with_batched_jacobian_finds_bang_bang_rest_to_rest():
     np.testing.assert_allclose(z, best, atol=1e-6)
     f_best = yl.forces_from_differentials(torch.tensor(best.reshape(1, n, 2)),
                                           torch.ones(1, n, dtype=F64), "free", act)
-    theta_best = yl.fly(params, f_best[0].numpy())["ctrl"][-1, THETA]
+    theta_best = yl.fly_schedule(params, f_best[0].numpy())["ctrl"][-1, THETA]
     assert prob.values(z)[0] / 1e2 == pytest.approx(theta_best, rel=1e-9)
 
 
@@ -218,7 +218,7 @@ def test_verified_pattern_stays_in_its_window(which, request):
     sim.reset(np.zeros((1, 12)))
     att = [sim.step(f[None])[0, [THETA, PHI]].copy() for f in sched]
     assert np.abs(att).max() <= big_l  # every control step
-    sub = yl.fly(params, sched)["sub"]
+    sub = yl.fly_schedule(params, sched)["sub"]
     assert r.respected_control
     assert r.respected_substep == bool(np.abs(sub).max() <= big_l)
     if r.enforce == "substep":
@@ -313,7 +313,7 @@ def test_fly_refuses_a_schedule_that_leaves_the_model():
 
     hi = PAPER.max_force_N
     with pytest.raises(SimulationError, match="left the model's domain"):
-        yl.fly(PAPER, np.tile([[0.0, 0.0, hi, hi]], (300, 1)))
+        yl.fly_schedule(PAPER, np.tile([[0.0, 0.0, hi, hi]], (300, 1)))
 
 
 # -------------------------------------------------------------------------------- bad input

@@ -303,7 +303,7 @@ class PatternTracking:
         return np.where(ok & ~wild, ratio, 1.0)
 
     def _prepare(self) -> None:
-        from ionocraft.control.yaw_limit import fly
+        from ionocraft.control.yaw_limit import fly_schedule
 
         if self.pattern is None:
             self.pattern = tracked_schedule(self.preset, self.window_deg, self.authority,
@@ -311,7 +311,7 @@ class PatternTracking:
         # the start-up and one period, flown from rest: the reference of every step
         # (a later step folds back into the period, whose orbit closes to ~1e-13)
         forces = self.pattern.schedule(self.pattern.startup_steps + self.pattern.period_steps)
-        ref = fly(self.params, forces)["ctrl"]
+        ref = fly_schedule(self.params, forces)["ctrl"]
         s, p = self.pattern.startup_steps, self.pattern.period_steps
         gap = float(np.abs(ref[s + p, [THETA, PHI, OMEGA_X, OMEGA_Y]]
                            - ref[s, [THETA, PHI, OMEGA_X, OMEGA_Y]]).max())

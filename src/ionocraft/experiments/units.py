@@ -66,7 +66,7 @@ def yaw_limit_unit(preset: str, window_deg: float, collective: str, enforce: str
     """
     import numpy as np
 
-    from ionocraft.control.yaw_limit import fly, yaw_limit
+    from ionocraft.control.yaw_limit import fly_schedule, yaw_limit
 
     r = yaw_limit(preset, window_deg, collective, enforce=enforce, starts=starts,
                   maxiter=maxiter, noise_flights=noise_flights, seed=seed)
@@ -75,7 +75,8 @@ def yaw_limit_unit(preset: str, window_deg: float, collective: str, enforce: str
     row["pattern"] = r.pattern.to_dict()
     params = get_preset(preset)
     n = r.pattern.startup_steps + 3 * r.pattern.period_steps
-    sub = fly(params, r.pattern.schedule(n))["sub"][-r.pattern.period_steps * params.substeps:]
+    flight = fly_schedule(params, r.pattern.schedule(n))
+    sub = flight["sub"][-r.pattern.period_steps * params.substeps:]
     row["loop"] = {"theta_deg": np.degrees(sub[:, 0]).round(6).tolist(),
                    "phi_deg": np.degrees(sub[:, 1]).round(6).tolist()}
     return row

@@ -40,11 +40,11 @@ from ionocraft.control.yaw_limit.torch_rollout import (
     project_differentials,
     rollout_torch,
 )
-from ionocraft.control.yaw_limit.verify import fly, loop_stats, robustness
+from ionocraft.control.yaw_limit.verify import fly_schedule, loop_stats, robustness
 
 __all__ = ["COLLECTIVES", "DEFAULT_WINDOWS_DEG", "ENFORCE_MODES", "FORCE_RANGES",
            "MIN_WINDOW_DEG", "Actuation", "YawLimitResult",
-           "actuation_for", "candidate_periods", "continuous_constant", "fly",
+           "actuation_for", "candidate_periods", "continuous_constant", "fly_schedule",
            "forces_from_differentials", "loop_stats", "predicted_rate", "project_differentials",
            "robustness", "rollout_torch", "small_angle_optimum", "small_angle_rate",
            "yaw_limit", "yaw_limit_rows"]

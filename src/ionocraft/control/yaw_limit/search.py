@@ -45,7 +45,7 @@ from ionocraft.control.yaw_limit.theory import (
     small_angle_optimum,
 )
 from ionocraft.control.yaw_limit.torch_rollout import forces_from_differentials
-from ionocraft.control.yaw_limit.verify import fly, loop_stats, robustness
+from ionocraft.control.yaw_limit.verify import fly_schedule, loop_stats, robustness
 from ionocraft.params import PHI, PSI, THETA, IonocraftParams, get_preset
 
 DEFAULT_WINDOWS_DEG = (10.0, 20.0, 30.0, 45.0)
@@ -402,7 +402,7 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
     period_forces = np.roll(orbit["flight"]["forces"], -su["phase"], axis=0)
     pattern = PeriodicPattern(su["forces"], period_forces, params.control_dt_s)
     schedule = pattern.schedule(n_steps)
-    flight = fly(params, schedule)
+    flight = fly_schedule(params, schedule)
     ctrl, sub = flight["ctrl"], flight["sub"]
     t_flight = n_steps * params.control_dt_s
     max_c = float(np.abs(ctrl[:, [THETA, PHI]]).max())

@@ -1,7 +1,7 @@
 """The yaw limit's flights: the noise-free verification of a pattern and its robustness under
 noise, both through the one rollout engine (:func:`ionocraft.rollout.rollout`).
 
-Verification (:func:`fly`): the schedule flown from rest in ``BatchSimulator`` with zero
+Verification (:func:`fly_schedule`): the schedule flown from rest in ``BatchSimulator`` with zero
 noise; every reported rate is |psi_end - psi_0| / T (deg/s, T = steps x control_dt s). The
 attitude between control steps comes from replaying the same Numba kernel one substep at a
 time. Robustness (:func:`robustness`): R flights under the preset's state noise with
@@ -48,7 +48,7 @@ class ScheduleReplay:
         return np.repeat(self.forces[k][None], len(index), axis=0)
 
 
-def fly(params: IonocraftParams, forces: NDArray[np.float64]) -> dict[str, Any]:
+def fly_schedule(params: IonocraftParams, forces: NDArray[np.float64]) -> dict[str, Any]:
     """Fly a force schedule (N, 4) from rest in ``BatchSimulator`` (noise 0, one robot).
 
     Also integrates the same schedule one substep at a time with the simulator's kernel
@@ -168,7 +168,7 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
     if wn is None:
         wn = 4.0 if params.lever_arm_applied_twice else 40.0
     forces = pattern.schedule(n)
-    nominal = fly(params, forces)["ctrl"]
+    nominal = fly_schedule(params, forces)["ctrl"]
     t = n * params.control_dt_s
     out: dict[str, Any] = {"n_flights": int(n_flights), "natural_frequency_rad_s": wn,
                            "damping": damping, "noise_std": params.noise_std,
@@ -184,5 +184,5 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
     return out
 
 
-__all__ = ["ScheduleReplay", "flight_stats", "fly", "loop_stats", "noisy_flights",
+__all__ = ["ScheduleReplay", "flight_stats", "fly_schedule", "loop_stats", "noisy_flights",
            "robustness"]
