@@ -37,6 +37,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ionocraft.params import N_ACTIONS, N_STATES, PHI, PSI, THETA
+from ionocraft.records import (
+    CRASHED,
+    FLIGHT_TIME,
+    MAX_PHI,
+    MAX_THETA,
+    PHI0,
+    PSI_END,
+    PUBLISHED,
+    STEPS,
+    THETA0,
+    YAW_RATE,
+)
 
 
 class StopReason(enum.IntEnum):
@@ -189,19 +201,21 @@ class Rollout:
 
     def metrics(self, published_steps: int | None = None) -> dict[str, NDArray[np.float64]]:
         """Per robot: the record columns every experiment writes (see the module
-        docstring); ``published_steps``: the published metric's denominator in steps
-        (default max_steps; an MBRL trial 0 shorter than the trials keeps their 10 s)."""
+        docstring; one robot's values are a :class:`~ionocraft.records.FlightRow`, keys
+        :data:`~ionocraft.records.FLIGHT_COLUMNS`); ``published_steps``: the published
+        metric's denominator in steps (default max_steps; an MBRL trial 0 shorter than the
+        trials keeps their 10 s)."""
         return {
-            "steps": self.steps.astype(float),
-            "flight_time_s": self.flight_time_s,
-            "crashed": self.crashed.astype(float),
-            "psi_end_deg": np.degrees(self.psi_end),
-            "yaw_rate_deg_s": self.yaw_rate_deg_s,
-            "published_metric_deg_s": self.published_metric(published_steps),
-            "max_abs_theta_deg": np.degrees(np.nanmax(np.abs(self.states[:, :, THETA]), 1)),
-            "max_abs_phi_deg": np.degrees(np.nanmax(np.abs(self.states[:, :, PHI]), 1)),
-            "theta0_deg": np.degrees(self.states[:, 0, THETA]),
-            "phi0_deg": np.degrees(self.states[:, 0, PHI]),
+            STEPS: self.steps.astype(float),
+            FLIGHT_TIME: self.flight_time_s,
+            CRASHED: self.crashed.astype(float),
+            PSI_END: np.degrees(self.psi_end),
+            YAW_RATE: self.yaw_rate_deg_s,
+            PUBLISHED: self.published_metric(published_steps),
+            MAX_THETA: np.degrees(np.nanmax(np.abs(self.states[:, :, THETA]), 1)),
+            MAX_PHI: np.degrees(np.nanmax(np.abs(self.states[:, :, PHI]), 1)),
+            THETA0: np.degrees(self.states[:, 0, THETA]),
+            PHI0: np.degrees(self.states[:, 0, PHI]),
         }
 
     def transitions(self, r: int, drop_final: bool = False) -> Any:

@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from ionocraft.records import REFERENCE_COLUMNS, TRIAL_COLUMNS, ReferenceRow, TrialRow
 from ionocraft.runtime.files import (
     LOCK_NAME,
     CorruptFile,
@@ -196,7 +197,7 @@ def check_rows_digest(table: Path, column: str, value: Any, flights: Path) -> No
                                      "damaged; restore it or start over (--restart)")
 
 
-def read_trials(run_dir: str | Path) -> list[dict[str, Any]]:
+def read_trials(run_dir: str | Path) -> list[TrialRow]:
     """The rows of a run folder's trials.csv; [] while there is none (or it is empty). Each
     trial's rows are checked against the digest in its flights file
     (:func:`check_rows_digest`)."""
@@ -205,12 +206,12 @@ def read_trials(run_dir: str | Path) -> list[dict[str, Any]]:
     for t in sorted({int(r["trial"]) for r in rows if isinstance(r.get("trial"), int)}):
         if layout.trial_flights(t).is_file():
             check_rows_digest(layout.trials, "trial", t, layout.trial_flights(t))
-    return rows
+    return cast(list[TrialRow], rows)
 
 
-def read_references(run_dir: str | Path) -> list[dict[str, Any]]:
+def read_references(run_dir: str | Path) -> list[ReferenceRow]:
     """The rows of a run folder's references.csv; [] while there is none (or it is empty)."""
-    return _read_if_written(RunLayout(Path(run_dir)).references)
+    return cast(list[ReferenceRow], _read_if_written(RunLayout(Path(run_dir)).references))
 
 
 def _read_if_written(path: Path) -> list[dict[str, Any]]:
@@ -218,7 +219,7 @@ def _read_if_written(path: Path) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- flights
-def _save_npz(path: Path, flights: Flights, rows: Sequence[dict[str, Any]] | None = None
+def _save_npz(path: Path, flights: Flights, rows: Sequence[Mapping[str, Any]] | None = None
               ) -> None:
     """``flights`` to ``path``, with :func:`rows_digest` of their table ``rows`` if given."""
     arrays: dict[str, Any] = flights.to_arrays()
@@ -274,8 +275,7 @@ def load_trial_flights(run_dir: str | Path, trial: int) -> Flights:
 # --------------------------------------------------------------------------- configuration
 CONFIG_KEYS = ("mbrl", "references", "reference_trials", "oracle_trials", "params")
 """The top-level entries of a run's config.json."""
-TRIAL_COLUMNS = ("condition", "seed", "trial", "robot", "controller", "steps")
-REFERENCE_COLUMNS = ("condition", "seed", "trial", "robot", "controller", "steps")
+# TRIAL_COLUMNS, REFERENCE_COLUMNS: the columns a reader requires, from ionocraft.records
 
 
 def read_run_config(path: str | Path) -> tuple[MBRLConfig, dict[str, Any]]:

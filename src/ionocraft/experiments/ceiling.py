@@ -60,7 +60,8 @@ def planner_ceiling(base: Any, planners: Sequence[str] = ("random", "cem", "mppi
         for h in horizons:
             cfg = base.with_(planner=PlannerConfig(name, int(h), n, dict(opts)))
             recs, _ = run_reference("oracle", cfg, [1])
-            (stats,) = summarize(recs)  # one controller, one trial
+            (summary,) = summarize(recs)  # one controller, one trial
+            stats = dict(summary)
             rows.append({"condition": base.condition, "planner": name, "horizon": int(h),
                          "n_candidates": n, "iterations": int(opts.get("iterations", 1)),
                          **{k: stats[k] for k in keys}, "plan_ms": float(recs[0]["plan_ms"])})

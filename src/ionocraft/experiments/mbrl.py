@@ -26,7 +26,7 @@ import platform
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -47,6 +47,7 @@ from ionocraft.mbrl import (
     run_reference,
     summarize,
 )
+from ionocraft.records import ReferenceRow, TrialRow
 from ionocraft.runs import (
     CONFIG_KEYS,
     REFERENCE_COLUMNS,
@@ -151,7 +152,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
                    "reference_trials": k_ref, "oracle_trials": int(oracle_trials),
                    "params": config.params.to_dict()}
     start: MBRLRun | None = None
-    done_refs: list[dict[str, Any]] = []
+    done_refs: list[ReferenceRow] = []
     if not (resume and layout.config.is_file()):
         _prepare_fresh(layout)
     else:
@@ -180,7 +181,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
                             "robot_workers": robot_workers,
                             "started": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": {}}
     _atomic_write(layout.run_info, json.dumps(info, indent=2))
-    ref_records: list[dict[str, Any]] = list(done_refs)
+    ref_records: list[ReferenceRow] = list(done_refs)
     finished = {str(r["controller"]) for r in done_refs}
     for kind in references:
         if kind in finished:
@@ -252,7 +253,8 @@ def _expected_references(full_config: dict[str, Any]) -> dict[str, int]:
     return out
 
 
-def _check_rows(path: Path, rows: list[dict[str, Any]], config: MBRLConfig) -> None:
+def _check_rows(path: Path, rows: Sequence[TrialRow | ReferenceRow], config: MBRLConfig
+                ) -> None:
     for i, r in enumerate(rows, start=1):
         try:
             trial, robot, steps = int(r["trial"]), int(r["robot"]), int(r["steps"])
@@ -269,8 +271,8 @@ def _check_rows(path: Path, rows: list[dict[str, Any]], config: MBRLConfig) -> N
                                         f"out of range (n_robots = {config.n_robots})")
 
 
-def _check_against_flights(table: Path, rows: list[dict[str, Any]], flights_path: Path,
-                           config: MBRLConfig) -> Flights:
+def _check_against_flights(table: Path, rows: Sequence[TrialRow | ReferenceRow],
+                           flights_path: Path, config: MBRLConfig) -> Flights:
     if not flights_path.is_file():
         raise InconsistentRun(flights_path, f"is missing, though {table.name} holds its rows; "
                                             "restore it or start over (--restart)")
@@ -288,7 +290,7 @@ def _check_against_flights(table: Path, rows: list[dict[str, Any]], flights_path
 
 
 def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) -> (
-    tuple[MBRLRun | None, list[dict[str, Any]]]
+    tuple[MBRLRun | None, list[ReferenceRow]]
 ):
     """What an interrupted run in ``out`` completed: its trials (as a partial MBRLRun) and
     its reference records, after checking that they are whole: every trial 0..K in
@@ -300,20 +302,21 @@ def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) ->
 
     layout = RunLayout(out)
     n = config.n_robots
-    refs = (read_csv(layout.references, REFERENCE_COLUMNS)
-            if layout.references.is_file() and layout.references.read_bytes().strip() else [])
+    refs = cast(list[ReferenceRow], read_csv(layout.references, REFERENCE_COLUMNS)
+                if layout.references.is_file() and layout.references.read_bytes().strip()
+                else [])
     _check_rows(layout.references, refs, config)
     expected = _expected_references(full_config)
-    by_ref: dict[str, list[dict[str, Any]]] = {}
+    by_ref: dict[str, list[ReferenceRow]] = {}
     for r in refs:
         by_ref.setdefault(str(r["controller"]), []).append(r)
-    for ctrl, rows in by_ref.items():
+    for ctrl, ref_rows in by_ref.items():
         if ctrl not in expected:
             raise InconsistentRun(layout.references, f"holds rows of {ctrl!r}, a reference "
                                                      "config.json does not list")
         k = expected[ctrl]
         want = {(t, j) for t in range(1, k + 1) for j in range(n)}
-        got = [(int(r["trial"]), int(r["robot"])) for r in rows]
+        got = [(int(r["trial"]), int(r["robot"])) for r in ref_rows]
         if len(got) != len(want) or set(got) != want:
             raise InconsistentRun(layout.references, f"has {len(got)} rows of reference "
                                                      f"{ctrl!r}, expected n_robots x flights = "
@@ -321,7 +324,7 @@ def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) ->
                                                      " each robot once): rows were lost or "
                                                      "added; restore the file or start over "
                                                      "(--restart)")
-        _check_against_flights(layout.references, [r for r in rows if int(r["trial"]) == 1],
+        _check_against_flights(layout.references, [r for r in ref_rows if int(r["trial"]) == 1],
                                layout.reference_flights(ctrl), config)
         check_rows_digest(layout.references, "controller", ctrl,
                           layout.reference_flights(ctrl))
@@ -330,10 +333,10 @@ def _resume_state(config: MBRLConfig, out: Path, full_config: dict[str, Any]) ->
             raise InconsistentRun(layout.references, "holds only one of lie_bracket and "
                                                      "lie_bracket_noise_free (written together)")
 
-    rows = (read_csv(layout.trials, TRIAL_COLUMNS)
-            if layout.trials.is_file() and layout.trials.read_bytes().strip() else [])
+    rows = cast(list[TrialRow], read_csv(layout.trials, TRIAL_COLUMNS)
+                if layout.trials.is_file() and layout.trials.read_bytes().strip() else [])
     _check_rows(layout.trials, rows, config)
-    by_trial: dict[int, list[dict[str, Any]]] = {}
+    by_trial: dict[int, list[TrialRow]] = {}
     for r in rows:
         by_trial.setdefault(int(r["trial"]), []).append(r)
     done = sorted(by_trial)

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 from ionocraft.mbrl.config import MBRLConfig
 from ionocraft.mbrl.controllers import (
@@ -19,6 +19,7 @@ from ionocraft.mbrl.streams import ACTION_STREAM, NOISE_STREAM, build_robots, in
 from ionocraft.mbrl.trial import Flights, fly
 from ionocraft.params import PHI, THETA
 from ionocraft.planners import RandomShooting, TrueDynamics
+from ionocraft.records import CRASHED, STEPS, ReferenceRow
 from ionocraft.robots import RobotBatch
 from ionocraft.seeding import np_rng, torch_generator
 
@@ -63,12 +64,12 @@ REFERENCES = ("hover", "level", "random", "lie_bracket", "oracle")
 
 
 def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *,
-                  noise: bool = True) -> tuple[list[dict[str, Any]], list[Flights]]:
+                  noise: bool = True) -> tuple[list[ReferenceRow], list[Flights]]:
     """Fly a reference controller on the run's robots, with the start states and noise streams
     of the given MPC trials (common random numbers). ``noise=False``: noise-free flights."""
     params = config.params
     batch = build_robots(config)
-    records: list[dict[str, Any]] = []
+    records: list[ReferenceRow] = []
     all_flights = []
     for trial in trials:
         x0 = initial_state_batch(config, trial)
@@ -83,9 +84,9 @@ def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *
                                    "controller": kind if noise else kind + "_noise_free",
                                    "reward": config.reward}
             rec.update({k: float(v[j]) for k, v in m.items()})
-            rec["crashed"] = bool(fl.crashed[j])
-            rec["steps"] = int(fl.steps[j])
+            rec[CRASHED] = bool(fl.crashed[j])
+            rec[STEPS] = int(fl.steps[j])
             rec["plan_ms"] = fl.plan_ms
-            records.append(rec)
+            records.append(cast(ReferenceRow, rec))
         all_flights.append(fl)
     return records, all_flights

@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +29,7 @@ from ionocraft.mbrl.streams import (
 from ionocraft.models import LearnedDynamics, Transitions, evaluate_nll, train_dynamics
 from ionocraft.params import IonocraftParams
 from ionocraft.planners import TrueDynamics
+from ionocraft.records import CRASHED, STEPS, TrialRow
 from ionocraft.rewards import angle_jumps
 from ionocraft.robots import RobotBatch
 from ionocraft.rollout import Rollout, rollout
@@ -59,7 +60,7 @@ class TrialResult:
     """Outputs of one trial (all robots): records, flights, the flown model (or None)."""
 
     trial: int
-    records: list[dict[str, Any]]
+    records: list[TrialRow]
     flights: Flights
     dynamics: LearnedDynamics | None
     train_s: float
@@ -176,7 +177,7 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
     if dyn is not None:
         train_nll = evaluate_nll(dyn, data)
         test_nll = evaluate_nll(dyn, new)
-    records = []
+    records: list[TrialRow] = []
     for j, r in enumerate(ids):
         model_s = 0.0 if trial == 0 or config.oracle else len(data[j]) * dt
         prior_s = len(data[j]) * dt if len(data) > j else 0.0
@@ -187,8 +188,8 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
             "reward": config.reward,
         }
         rec.update({k: float(v[j]) for k, v in metrics.items()})
-        rec["crashed"] = bool(flights.crashed[j])
-        rec["steps"] = int(flights.steps[j])
+        rec[CRASHED] = bool(flights.crashed[j])
+        rec[STEPS] = int(flights.steps[j])
         rec["model_data_s"] = model_s
         rec["data_s"] = prior_s + len(new[j]) * dt
         rec["train_nll"] = float(train_nll[j])
@@ -202,7 +203,7 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
         rec["inertia_yy_scale"] = float(batch.inertia[j, 1, 1] / params.inertia[1, 1])
         rec["preset"] = config.preset
         rec.update({k: float(v[j]) for k, v in extra.items()})  # the controller's own
-        records.append(rec)
+        records.append(cast(TrialRow, rec))
     return TrialResult(trial, records, flights, dyn, train_s)
 
 
@@ -212,7 +213,7 @@ class MBRLRun:
     """All trials of a run: records (one dict per robot and trial) and flights per trial."""
 
     config: MBRLConfig
-    records: list[dict[str, Any]] = field(default_factory=list)
+    records: list[TrialRow] = field(default_factory=list)
     flights: list[Flights] = field(default_factory=list)
     data: list[Transitions] = field(default_factory=list)
     dynamics: LearnedDynamics | None = None

@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 from ionocraft.analysis.mbrl_runs import primitive_similarity  # noqa: E402
 from ionocraft.control.lie_bracket import PRIMITIVE_NAMES  # noqa: E402
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_BRACKET_DEG_S  # noqa: E402
+from ionocraft.records import CRASHED, PUBLISHED, YAW_RATE, FlightMetric, TrialRow  # noqa: E402
 from ionocraft.report.plots import COLORS, integer_ticks, plot_euler_angles  # noqa: E402
 from ionocraft.runs import (  # noqa: E402
     RunLayout,
@@ -40,8 +41,8 @@ from ionocraft.runs import (  # noqa: E402
 
 RUN_COLORS = [(220 / 255, 170 / 255, 0.0), (0.0, 0.0, 200 / 255), (0.2, 0.6, 0.2),
               (0.7, 0.1, 0.1), (0.4, 0.4, 0.4), (0.5, 0.2, 0.7)]
-METRIC_LABELS = {"yaw_rate_deg_s": "yaw rate |psi_end - psi_0| / flight time (deg/s)",
-                 "published_metric_deg_s": "published metric max|psi| / 10 s (deg/s)"}
+METRIC_LABELS = {YAW_RATE: "yaw rate |psi_end - psi_0| / flight time (deg/s)",
+                 PUBLISHED: "published metric max|psi| / 10 s (deg/s)"}
 
 
 def _label(run_dir: Path) -> str:
@@ -54,14 +55,15 @@ def _label(run_dir: Path) -> str:
     return f"{cfg['condition']} ({cfg['planner']['name']}, {cfg['reward']}{extra})"
 
 
-def _per_trial(rows: list[dict[str, Any]], metric: str) -> tuple[np.ndarray, list[np.ndarray]]:
+def _per_trial(rows: Sequence[TrialRow], metric: FlightMetric) -> tuple[np.ndarray,
+                                                                       list[np.ndarray]]:
     trials = sorted({int(r["trial"]) for r in rows})
     vals = [np.array([float(r[metric]) for r in rows if int(r["trial"]) == t]) for t in trials]
     return np.array(trials), vals
 
 
 def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path,
-                         metric: str = "yaw_rate_deg_s", title: str = "") -> Path:
+                         metric: FlightMetric = YAW_RATE, title: str = "") -> Path:
     """Median ``metric`` per trial with 35-65 / 5-95 percentile bands; reference lines."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -81,7 +83,7 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path,
                             lw=0)
         ax.plot(t, med, "o-", color=color, label=f"MBRL {_label(d)} median", ms=4)
         n_robots = max(n_robots, max(len(v) for v in vals))
-        _, crashes = _per_trial(rows, "crashed")
+        _, crashes = _per_trial(rows, CRASHED)
         share = np.array([np.mean(c) for c in crashes])
         every = share >= 1.0
         if every.any():  # |psi| / T of short crashing flights can look spectacular
@@ -103,7 +105,7 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path,
                 cond = _label(d).split(" ")[0]
                 ax.axhline(float(np.median(v)), ls=ls, color=c if len(run_dirs) == 1 else color,
                            lw=1, label=f"{lab} ({cond}): {np.median(v):.1f}")
-        if metric == "yaw_rate_deg_s" and "paper_lb" not in ref_done:
+        if metric == YAW_RATE and "paper_lb" not in ref_done:
             v = [float(r[metric]) for r in refs if r["controller"] == "lie_bracket_noise_free"]
             if v:
                 ax.axhline(v[0], ls=(0, (1, 1)), color="k", lw=0.8,
@@ -132,7 +134,7 @@ def plot_crash_rates(run_dirs: Sequence[str | Path], path: str | Path) -> Path:
         rows = read_trials(d)
         if not rows:
             continue
-        t, vals = _per_trial(rows, "crashed")
+        t, vals = _per_trial(rows, CRASHED)
         ax.plot(t, [100 * np.mean(v) for v in vals], "o-", ms=4,
                 color=RUN_COLORS[i % len(RUN_COLORS)], label=_label(d))
     ax.set_xlabel("trial")
@@ -154,8 +156,8 @@ def plot_seed_curves(curves: dict[str, list[dict[str, Any]]], path: str | Path,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
-    panels = (("published_metric_deg_s", "published metric max|psi| / 10 s (deg/s)"),
-              ("yaw_rate_deg_s", "|psi_end - psi_0| / T (deg/s)"), ("crash", "crashed (%)"))
+    panels = ((PUBLISHED, "published metric max|psi| / 10 s (deg/s)"),
+              (YAW_RATE, "|psi_end - psi_0| / T (deg/s)"), ("crash", "crashed (%)"))
     for i, (label, rows) in enumerate(curves.items()):
         if not rows:
             continue
@@ -198,9 +200,9 @@ def pick_flight(run_dir: str | Path, trial: int | None = None) -> tuple[int, int
     if not rows:
         raise FileNotFoundError(f"no trials in {RunLayout(Path(run_dir)).trials}")
     t = max(int(r["trial"]) for r in rows) if trial is None else int(trial)
-    cand = [r for r in rows if int(r["trial"]) == t and not r["crashed"]] or [
+    cand = [r for r in rows if int(r["trial"]) == t and not r[CRASHED]] or [
         r for r in rows if int(r["trial"]) == t]
-    cand.sort(key=lambda r: float(r["yaw_rate_deg_s"]))
+    cand.sort(key=lambda r: float(r[YAW_RATE]))
     return t, int(cand[len(cand) // 2]["robot"])
 
 
@@ -268,8 +270,8 @@ def comparison_series(runs: dict[str, str | Path], labels: dict[str, str] | None
         rows = [r for r in read_trials(d) if int(r["trial"]) > 0]
         if not rows:
             continue
-        t, vals = _per_trial(rows, "yaw_rate_deg_s")
-        _, crash = _per_trial(rows, "crashed")
+        t, vals = _per_trial(rows, YAW_RATE)
+        _, crash = _per_trial(rows, CRASHED)
         data.setdefault(str(rows[0]["condition"]), []).append(
             (labels.get(key, key), t, np.array([np.nanmedian(v) for v in vals]),
              np.array([np.mean(c) for c in crash])))
@@ -355,7 +357,7 @@ def plot_run(run_dirs: Sequence[str | Path], fig_dir: str | Path) -> list[Path]:
     dirs = [Path(d) for d in run_dirs]
     figs = [plot_learning_curves(dirs, fig_dir / "learning_curve.png"),
             plot_learning_curves(dirs, fig_dir / "learning_curve_published_metric.png",
-                                 metric="published_metric_deg_s"),
+                                 metric=PUBLISHED),
             plot_crash_rates(dirs, fig_dir / "crash_rate.png")]
     for d in dirs:
         if not RunLayout(d).trials.is_file():

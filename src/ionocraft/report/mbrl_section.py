@@ -16,6 +16,7 @@ import numpy as np
 from ionocraft.analysis.mbrl_runs import flight_phases, mimic_similarity, run_digest
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_PEAK
 from ionocraft.paper import NAIVE_REWARD_CRASH_FRACTION as PAPER_NAIVE_CRASH
+from ionocraft.records import SummaryRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.runs import beyond_run_names, load_trial_flights, run_settings, write_csv
 from ionocraft.runtime.store import UnitStore
@@ -45,7 +46,7 @@ def _f(x: float) -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
 
 
-def _summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def _summary_rows(records: list[dict[str, Any]]) -> list[SummaryRow]:
     from ionocraft.mbrl import summarize
 
     return summarize(records)

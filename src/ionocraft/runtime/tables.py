@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from ionocraft.runtime.files import atomic_write_text, read_csv_rows
 
 
-def csv_text(rows: Sequence[dict[str, Any]]) -> str:
+def csv_text(rows: Sequence[Mapping[str, Any]]) -> str:
     """Dict rows as CSV text (columns: union of keys, first-seen order; floats by repr)."""
     cols: list[str] = []
     for r in rows:
@@ -34,7 +34,7 @@ def csv_text(rows: Sequence[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     """Write dict rows as CSV (:func:`csv_text`), atomically."""
     path = Path(path)
     atomic_write_text(path, csv_text(rows))
@@ -51,7 +51,7 @@ def cells_digest(rows: Any) -> str:
     return "sha256:" + hashlib.sha256(canonical_json(cells).encode()).hexdigest()
 
 
-def rows_digest(rows: Sequence[dict[str, Any]]) -> str:
+def rows_digest(rows: Sequence[Mapping[str, Any]]) -> str:
     """The digest of ``rows`` as :func:`write_csv` writes them; a run stores it in the flights
     file it writes before the table, and :func:`ionocraft.runs.check_rows_digest` compares
     the table's rows with it (an edited or damaged table is found)."""
