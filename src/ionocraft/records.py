@@ -177,8 +177,9 @@ SUMMARY_COLUMNS: tuple[str, ...] = tuple(SummaryRow.__annotations__)
 # --------------------------------------------------------------------------- yaw limit
 class YawLimitRow(TypedDict):
     """One verified yaw limit (:meth:`ionocraft.control.yaw_limit.YawLimitResult.row`; rows of
-    :func:`~ionocraft.control.yaw_limit.yaw_limit_rows` add the ``pattern``). Rates deg/s,
-    angles deg, from the 10 s flight from rest."""
+    :func:`~ionocraft.control.yaw_limit.yaw_limit_rows` add the ``pattern``, a unit's row the
+    ``loop`` and not ``wall_s``), as :mod:`ionocraft.report.yaw_limit_section` reads it.
+    Rates deg/s, angles deg, from the 10 s flight from rest."""
 
     preset: str
     window_deg: float
@@ -211,11 +212,16 @@ class YawLimitRow(TypedDict):
     startup_residual: float
     substep_gap: float
     horizon_s: float
-    wall_s: float
+    wall_s: NotRequired[float]
+    """Left out of a unit's row (a timing, not a result)."""
     robustness: dict[str, Any] | None
     notes: list[str]
     claimed_respected: bool
     pattern: NotRequired[dict[str, Any]]
+    """The pattern's forces (rows of ``yaw_limit_rows`` and of the units)."""
+    loop: NotRequired[dict[str, list[float]]]
+    """A unit's ``theta_deg``, ``phi_deg`` at every substep of the verified flight's last
+    period (:func:`ionocraft.experiments.units.yaw_limit_unit`)."""
 
 
 YAW_LIMIT_COLUMNS: tuple[str, ...] = tuple(YawLimitRow.__annotations__)

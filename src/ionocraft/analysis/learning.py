@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-METRICS = ("published_metric_deg_s", "yaw_rate_deg_s")
+from ionocraft.records import PUBLISHED, YAW_RATE
+
+METRICS = (PUBLISHED, YAW_RATE)
 
 
 def hierarchical_bootstrap(groups: Sequence[NDArray[np.float64]],

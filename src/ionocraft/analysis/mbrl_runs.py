@@ -23,6 +23,7 @@ import numpy as np
 
 from ionocraft.analysis.oscillation import attitude_phase
 from ionocraft.control.lie_bracket import PRIMITIVE_NAMES, LieBracketController
+from ionocraft.records import YAW_RATE
 from ionocraft.runs import RunLayout, load_trial_flights, read_csv
 
 
@@ -93,7 +94,7 @@ def run_digest(records: Sequence[dict[str, Any]], min_data_s: float = 20.0) -> d
     def at(t: int) -> list[dict[str, Any]]:
         return [r for r in rows if int(r["trial"]) == t]
 
-    med = {t: float(np.median([float(r["yaw_rate_deg_s"]) for r in at(t)])) for t in trials}
+    med = {t: float(np.median([float(r[YAW_RATE]) for r in at(t)])) for t in trials}
     crash = {t: float(np.mean([bool(r["crashed"]) for r in at(t)])) for t in trials}
     free_from = None
     for t in reversed(trials):
@@ -105,12 +106,12 @@ def run_digest(records: Sequence[dict[str, Any]], min_data_s: float = 20.0) -> d
         "trials": trials[-1], "final_median": med[trials[-1]],
         "final_crash_rate": crash[trials[-1]], "best_median": max(med.values()),
         "best_trial": max(med, key=lambda t: med[t]),
-        "max": float(max(float(r["yaw_rate_deg_s"]) for r in rows)),
+        "max": float(max(float(r[YAW_RATE]) for r in rows)),
         "crash_free_from": free_from,
         "trained_flights": len(trained),
         "trained_crash_rate": (float(np.mean([bool(r["crashed"]) for r in trained]))
                                if trained else float("nan")),
-        "trained_median": (float(np.median([float(r["yaw_rate_deg_s"]) for r in trained]))
+        "trained_median": (float(np.median([float(r[YAW_RATE]) for r in trained]))
                            if trained else float("nan")),
         "medians": [med[t] for t in trials], "crash_rates": [crash[t] for t in trials],
     }

@@ -17,6 +17,8 @@ import argparse
 import json
 from typing import Any
 
+from ionocraft.records import YAW_RATE
+
 NAME = "lie-table"
 HELP = "paper Table II: Lie-bracket eps vs yaw rate vs stop"
 """The command's name and its one line in ``ionocraft --help``."""
@@ -65,7 +67,7 @@ def table_rows(preset: str, eps: list[float] | None, phase: int | None, primitiv
     for i, row in enumerate(rows):
         row["preset"] = params.name
         row["primitive_set"] = primitives
-        row["by_phase"] = {str(p): {"yaw_rate_deg_s": by_phase[p][i]["yaw_rate_deg_s"],
+        row["by_phase"] = {str(p): {YAW_RATE: by_phase[p][i][YAW_RATE],
                                     "stop_time_s": by_phase[p][i]["stop_time_s"]}
                            for p in sorted(by_phase)}
         if trials > 0:
@@ -143,11 +145,11 @@ def run(args: argparse.Namespace) -> int:
         t.add_column(col, justify="right")
     for r in rows:
         p0 = r["by_phase"]["0"]
-        t.add_row(f"{r['eps_s']:.2f}", _f(r["yaw_rate_deg_s"]),
+        t.add_row(f"{r['eps_s']:.2f}", _f(r[YAW_RATE]),
                   _f(r["paper_yaw_rate_deg_s"], ".1f"), _pct(r["yaw_rate_rel_dev"]),
                   _f(r["stop_time_s"]) + ("" if r["crashed"] else " (no stop)"),
                   _f(r["paper_stop_time_s"]), _pct(r["stop_time_rel_dev"]),
-                  _f(p0["yaw_rate_deg_s"]), _f(p0["stop_time_s"]))
+                  _f(p0[YAW_RATE]), _f(p0["stop_time_s"]))
     con.print(t)
     ok = [r["within_tolerance"] for r in rows if r["within_tolerance"] is not None]
     if ok:
@@ -189,8 +191,8 @@ def _print_stabilised(con: Any, table_cls: Any, rows: list[dict[str, Any]]) -> N
             t.add_column(col, justify="right")
         for r in rows:
             c = r[name]
-            t.add_row(f"{r['eps_s']:.2f}", _f(c["yaw_rate_deg_s"]["mean"]),
-                      _f(c["yaw_rate_deg_s"]["median"]),
+            t.add_row(f"{r['eps_s']:.2f}", _f(c[YAW_RATE]["mean"]),
+                      _f(c[YAW_RATE]["median"]),
                       _f(c["signed_yaw_rate_deg_s"]["mean"], "+.2f"),
                       _f(c["late_yaw_rate_deg_s"]["mean"]),
                       f"{round(c['crash_fraction'] * c['n_robots'])}/{c['n_robots']}",

@@ -34,6 +34,7 @@ from ionocraft.control.lie_bracket import DEFAULT_ORDER, DEFAULT_PHASE, LieBrack
 from ionocraft.control.stabilised import StabilisedLieBracketController
 from ionocraft.paper import TABLE_II
 from ionocraft.params import PAPER, IonocraftParams
+from ionocraft.records import YAW_RATE
 from ionocraft.robots import RobotBatch, initial_states
 from ionocraft.rollout import GroupPolicy, Rollout, rollout
 from ionocraft.seeding import labelled_rng
@@ -146,7 +147,7 @@ def lie_table_phases(params: IonocraftParams = PAPER, eps_list: Sequence[float] 
     for i, (ph, e) in enumerate(keys):
         out[ph].append({
             "eps_s": e,
-            "yaw_rate_deg_s": float(rate[i]),
+            YAW_RATE: float(rate[i]),
             "stop_time_s": float(flight.flight_time_s[i]),
             "crashed": bool(flight.crashed[i]),
             "final_yaw_deg": float(np.degrees(flight.psi_end[i])),
@@ -175,9 +176,9 @@ def compare_with_paper(rows: Sequence[Mapping[str, Any]], tolerance: float = 0.0
             new.update(paper_yaw_rate_deg_s=None, paper_stop_time_s=None,
                        yaw_rate_rel_dev=None, stop_time_rel_dev=None, within_tolerance=None)
         else:
-            dy = (row["yaw_rate_deg_s"] - ref["yaw_rate_deg_s"]) / ref["yaw_rate_deg_s"]
+            dy = (row[YAW_RATE] - ref[YAW_RATE]) / ref[YAW_RATE]
             dt = (row["stop_time_s"] - ref["stop_time_s"]) / ref["stop_time_s"]
-            new.update(paper_yaw_rate_deg_s=ref["yaw_rate_deg_s"],
+            new.update(paper_yaw_rate_deg_s=ref[YAW_RATE],
                        paper_stop_time_s=ref["stop_time_s"], yaw_rate_rel_dev=float(dy),
                        stop_time_rel_dev=float(dt),
                        within_tolerance=bool(abs(dy) <= tolerance and abs(dt) <= tolerance))
@@ -307,7 +308,7 @@ def stabilised_performance(params: IonocraftParams = PAPER,
         sl = slice(j * n_robots, (j + 1) * n_robots)
         return {
             "crash_fraction": float(flight.crashed[sl].mean()),
-            "yaw_rate_deg_s": _stats(flight.yaw_rate_deg_s[sl]),
+            YAW_RATE: _stats(flight.yaw_rate_deg_s[sl]),
             "signed_yaw_rate_deg_s": _stats(flight.signed_yaw_rate_deg_s[sl]),
             "late_yaw_rate_deg_s": _stats(flight.late_yaw_rate_deg_s[sl]),
             "max_attitude_deg": _stats(np.degrees(flight.max_attitude_rad[sl])),
@@ -331,7 +332,7 @@ def stabilised_performance(params: IonocraftParams = PAPER,
     return out
 
 
-def yaw_rate_scaling(rows: Sequence[Mapping[str, Any]], key: str = "yaw_rate_deg_s") -> (
+def yaw_rate_scaling(rows: Sequence[Mapping[str, Any]], key: str = YAW_RATE) -> (
     float
 ):
     """Least-squares exponent p of yaw rate ~ eps^p over rows (log-log fit)."""

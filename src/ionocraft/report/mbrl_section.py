@@ -16,7 +16,7 @@ import numpy as np
 from ionocraft.analysis.mbrl_runs import flight_phases, mimic_similarity, run_digest
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_PEAK
 from ionocraft.paper import NAIVE_REWARD_CRASH_FRACTION as PAPER_NAIVE_CRASH
-from ionocraft.records import SummaryRow
+from ionocraft.records import YAW_RATE, SummaryRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.runs import beyond_run_names, load_trial_flights, run_settings, write_csv
 from ionocraft.runtime.store import UnitStore
@@ -161,7 +161,7 @@ def _learning(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         names = sorted({str(r["controller"]) for rs in refs.values() for r in rs})
         for ctrl in names:
             pub = pooled_reference(refs, ctrl, "published_metric_deg_s")
-            honest = pooled_reference(refs, ctrl, "yaw_rate_deg_s")
+            honest = pooled_reference(refs, ctrl, YAW_RATE)
             ref_rows.append([cond, ctrl, str(pub["flights"]), _f(pub["median"]),
                              _f(honest["median"]), f"{100 * pub['crash_rate']:.0f} %"])
     if ref_rows:
@@ -355,7 +355,7 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
             continue
         model, planner = _describe(cfg)
         name, cond = k.split("/")[1], k.split("/")[2]
-        oracle = [float(r["yaw_rate_deg_s"]) for r in res[k]["references"]
+        oracle = [float(r[YAW_RATE]) for r in res[k]["references"]
                   if r["controller"] == "oracle"]
         aim = d["final_median"] > PAPER_LIE_PEAK and d["final_crash_rate"] == 0
         rows.append([name, cond, model, planner, str(cfg.get("reward", "?")),

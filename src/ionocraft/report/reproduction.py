@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ionocraft import paper as _paper
+from ionocraft.records import YAW_RATE
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.plots import plt
 from ionocraft.runs import run_is_quick, write_csv
@@ -100,7 +101,7 @@ def _lie_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None
             if compare:
                 rows.append([f"{row['eps_s']:.2f}", f"{py}" if py is not None else "",
                              f"{row['yaw_rate_deg_s']:.2f}",
-                             _dev(row["yaw_rate_deg_s"], py) if py else "",
+                             _dev(row[YAW_RATE], py) if py else "",
                              f"{ps}" if ps is not None else "", f"{row['stop_time_s']:.2f}",
                              _dev(row["stop_time_s"], ps) if ps else ""])
             else:
@@ -121,7 +122,7 @@ def _lie_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None
         eps = [row["eps_s"] for row in main]
         panels.append((r["preset"], main, phases))
         if r["preset"] == "paper":
-            spread = {e: [x["yaw_rate_deg_s"] for rows_ in phases.values() for x in rows_
+            spread = {e: [x[YAW_RATE] for rows_ in phases.values() for x in rows_
                           if x["eps_s"] == e] for e in eps}
             big = max(eps)
             doc.add(Paragraph(
@@ -160,15 +161,15 @@ def _plot_table2(panels: list[_Panel], path: Path) -> Path:
             for ph, rows_ in phases.items():
                 if ph != DEFAULT_PHASE:
                     ax_yaw.plot([x["eps_s"] for x in rows_],
-                                [x["yaw_rate_deg_s"] for x in rows_], ":", color="gray",
+                                [x[YAW_RATE] for x in rows_], ":", color="gray",
                                 alpha=0.6, label=f"phase {ph}")
-        ax_yaw.plot(eps, [row["yaw_rate_deg_s"] for row in main], "-", marker=".",
+        ax_yaw.plot(eps, [row[YAW_RATE] for row in main], "-", marker=".",
                     color=color, label=f"ours, phase {main[0].get('phase', DEFAULT_PHASE)}")
         ax_stop.plot(eps, [row["stop_time_s"] for row in main], "-", marker=".",
                      color=color, label="ours")
         if preset == "paper":
             pe = [r["eps_s"] for r in _paper.TABLE_II]
-            ax_yaw.plot(pe, [r["yaw_rate_deg_s"] for r in _paper.TABLE_II], "ko", ms=5,
+            ax_yaw.plot(pe, [r[YAW_RATE] for r in _paper.TABLE_II], "ko", ms=5,
                         mfc="none", label="paper Table II")
             ax_stop.plot(pe, [r["stop_time_s"] for r in _paper.TABLE_II], "ko", ms=5,
                          mfc="none", label="paper Table II")
@@ -228,10 +229,10 @@ def _stabilised(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> Non
         for row in r["rows"]:
             flat.append({"variation": r["variation"], "eps_s": row["eps_s"],
                          "crash_fraction": row["crash_fraction"],
-                         "yaw_rate_median_deg_s": row["yaw_rate_deg_s"]["median"],
-                         "yaw_rate_max_deg_s": row["yaw_rate_deg_s"]["max"],
+                         "yaw_rate_median_deg_s": row[YAW_RATE]["median"],
+                         "yaw_rate_max_deg_s": row[YAW_RATE]["max"],
                          "null_yaw_rate_median_deg_s":
-                             row["null_baseline"]["yaw_rate_deg_s"]["median"]})
+                             row["null_baseline"][YAW_RATE]["median"]})
             rows.append(["variation" if r["variation"] else "nominal", f"{row['eps_s']:.2f}",
                          f"{row['yaw_rate_deg_s']['median']:.2f}",
                          f"{row['yaw_rate_deg_s']['max']:.2f}", _pct(row["crash_fraction"]),

@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from ionocraft.records import YAW_RATE, YawLimitRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.plots import plt
 from ionocraft.rewards import reward_window_deg
@@ -31,20 +32,21 @@ from ionocraft.runs import write_csv
 PREFIX = "yaw_limit/"
 
 
-def _rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    rows = [r for k, r in res.items() if k.startswith(PREFIX)]
+def _rows(res: dict[str, dict[str, Any]]) -> list[YawLimitRow]:
+    """The yaw-limit units' rows (:class:`~ionocraft.records.YawLimitRow`), in table order."""
+    rows = [cast(YawLimitRow, r) for k, r in res.items() if k.startswith(PREFIX)]
     order = {"paper": 0, "physical": 1, "free": 0, "hover": 1, "substep": 0, "control": 1}
     return sorted(rows, key=lambda r: (order.get(r["preset"], 9), order[r["enforce"]],
                                        order[r["collective"]], r["window_deg"]))
 
 
-def limit_at(rows: list[dict[str, Any]], preset: str, collective: str, window_deg: float,
+def limit_at(rows: list[YawLimitRow], preset: str, collective: str, window_deg: float,
              enforce: str = "substep") -> float | None:
     """The verified limit (deg/s) at ``window_deg``: log-log interpolation between the
     measured windows, the L^1.5 law beyond them; None without a measured row."""
-    pts = sorted((r["window_deg"], r["yaw_rate_deg_s"]) for r in rows
+    pts = sorted((r["window_deg"], r[YAW_RATE]) for r in rows
                  if r["preset"] == preset and r["collective"] == collective
-                 and r["enforce"] == enforce and r["yaw_rate_deg_s"] > 0)
+                 and r["enforce"] == enforce and r[YAW_RATE] > 0)
     if not pts or not window_deg > 0:
         return None
     ws, ys = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
@@ -56,7 +58,7 @@ def limit_at(rows: list[dict[str, Any]], preset: str, collective: str, window_de
     return float(math.exp(np.interp(x, ws, ys)))
 
 
-def _limit_table(doc: Document, rows: list[dict[str, Any]], out: Path) -> None:
+def _limit_table(doc: Document, rows: list[YawLimitRow], out: Path) -> None:
     flat = []
     for preset in dict.fromkeys(r["preset"] for r in rows):
         body = []
@@ -100,7 +102,7 @@ def _limit_table(doc: Document, rows: list[dict[str, Any]], out: Path) -> None:
     write_csv(out / "tables" / "yaw_limit.csv", flat)
 
 
-def _plot_limits(rows: list[dict[str, Any]], path: Path) -> Path:
+def _plot_limits(rows: list[YawLimitRow], path: Path) -> Path:
     presets = list(dict.fromkeys(r["preset"] for r in rows))
     fig, axes = plt.subplots(1, len(presets), figsize=(4.6 * len(presets), 3.6),
                              constrained_layout=True, squeeze=False)
@@ -111,7 +113,7 @@ def _plot_limits(rows: list[dict[str, Any]], path: Path) -> Path:
                    == (preset, coll, enf)]
             w = [r["window_deg"] for r in sel]
             color = f"C{i}"
-            ax.plot(w, [r["yaw_rate_deg_s"] for r in sel], "o-", color=color,
+            ax.plot(w, [r[YAW_RATE] for r in sel], "o-", color=color,
                     label=f"{coll} collective, window at {enf}s")
             ax.plot(w, [r["predicted_deg_s"] for r in sel], "--", color=color, alpha=0.6,
                     lw=1, label=f"law (4), {coll}")
@@ -128,7 +130,7 @@ def _plot_limits(rows: list[dict[str, Any]], path: Path) -> Path:
     return path
 
 
-def _plot_loops(rows: list[dict[str, Any]], path: Path) -> Path:
+def _plot_loops(rows: list[YawLimitRow], path: Path) -> Path:
     keys = list(dict.fromkeys((r["preset"], r["collective"]) for r in rows
                               if r["enforce"] == "substep" and r.get("loop")))
     fig, axes = plt.subplots(1, len(keys), figsize=(3.4 * len(keys), 3.5),
@@ -180,11 +182,11 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     for k, r in sorted(res.items()):
         if k.startswith("stabilised/") and r.get("noise_std", 0) == 0:
             cond = "variation" if r["variation"] else "nominal"
-            best = max(r["rows"], key=lambda x: x["yaw_rate_deg_s"]["median"])
+            best = max(r["rows"], key=lambda x: x[YAW_RATE]["median"])
             out.append({"controller": f"stabilised bracket, best eps = {best['eps_s']:g} s",
                         "preset": r["preset"], "condition": cond, "noise": "none",
                         "reward_window_deg": None,
-                        "yaw_deg_s": best["yaw_rate_deg_s"]["median"],
+                        "yaw_deg_s": best[YAW_RATE]["median"],
                         "crash_rate": best["crash_fraction"],
                         "window_deg": best["max_attitude_deg"]["median"]})
         elif k.startswith("mbrl/"):
@@ -213,7 +215,7 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _fractions(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[str, Any]],
+def _fractions(doc: Document, rows: list[YawLimitRow], res: dict[str, dict[str, Any]],
                out: Path) -> None:
     body, flat = [], []
     for c in _controller_rows(res):
@@ -291,7 +293,7 @@ def _plot_fractions(flat: list[dict[str, Any]], path: Path) -> Path:
     return path
 
 
-def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[str, Any]],
+def _by_window(doc: Document, rows: list[YawLimitRow], res: dict[str, dict[str, Any]],
                out: Path) -> None:
     """Issue table: per window and condition the limit, the limit pattern with feedback
     under noise, the stabilised bracket inside the window, and the MBRL runs whose reward
@@ -325,11 +327,11 @@ def _by_window(doc: Document, rows: list[dict[str, Any]], res: dict[str, dict[st
                     continue
                 inside = [x for x in r["rows"] if x["max_attitude_deg"]["median"] <= w]
                 if inside:
-                    b = max(inside, key=lambda x: x["yaw_rate_deg_s"]["median"])
+                    b = max(inside, key=lambda x: x[YAW_RATE]["median"])
                     entries.append((f"stabilised bracket (eps = {b['eps_s']:g} s, noise "
                                     f"{r.get('noise_std', 0):g})",
                                     "variation" if r["variation"] else "nominal", "-",
-                                    b["yaw_rate_deg_s"]["median"], b["crash_fraction"],
+                                    b[YAW_RATE]["median"], b["crash_fraction"],
                                     b["max_attitude_deg"]["median"]))
             groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
             for c in ctl:
