@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-HAND_WRITTEN = ("index.md", "usage.md", "simulator.md", "analysis.md", "mbrl.md")
+HAND_WRITTEN = ("index.md", "usage.md", "simulator.md", "analysis.md", "mbrl.md", "yaw_limit.md")
 """Pages written by hand: they explain, and point to the generated pages for numbers."""
 MEASUREMENT = re.compile(r"\d(?:\.\d+)? ?(?:deg/s|ms\b|GFLOP|M substeps|samples/s)")
 """A measured figure typed into prose (a yaw rate, a time, a rate)."""

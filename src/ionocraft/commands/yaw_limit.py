@@ -15,6 +15,8 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Mapping
+from typing import Any
 
 from ionocraft.control.yaw_limit import (
     COLLECTIVES,
@@ -61,7 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _where(row: dict) -> str:
+def _where(row: Mapping[str, Any]) -> str:
     if row["respected_substep"]:
         return "substep"
     if row["respected_control"]:
@@ -111,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
                  _where(r), f"{r['altitude_change_m']:+.1f}", f"{r['wall_s']:.0f}"]
         if noisy:
             rb = r["robustness"]
+            assert rb is not None  # noise flights were flown
             cells += [f"{rb['tracked']['crash_rate']:.0%}",
                       f"{rb['tracked']['signed_yaw_deg_s_all']:+.1f}",
                       f"{rb['tracked']['max_attitude_deg_median']:.1f}",

@@ -79,7 +79,7 @@ def yaw_limit_unit(preset: str, window_deg: float, collective: str, enforce: str
     sub = flight["sub"][-r.pattern.period_steps * params.substeps:]
     row["loop"] = {"theta_deg": np.degrees(sub[:, 0]).round(6).tolist(),
                    "phi_deg": np.degrees(sub[:, 1]).round(6).tolist()}
-    return row
+    return dict(row)
 
 
 TIMING_FIELDS = ("plan_ms", "train_s")

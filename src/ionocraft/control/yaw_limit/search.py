@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +47,7 @@ from ionocraft.control.yaw_limit.theory import (
 from ionocraft.control.yaw_limit.torch_rollout import forces_from_differentials
 from ionocraft.control.yaw_limit.verify import fly_schedule, loop_stats, robustness
 from ionocraft.params import PHI, PSI, THETA, IonocraftParams, get_preset
+from ionocraft.records import YawLimitRow
 
 DEFAULT_WINDOWS_DEG = (10.0, 20.0, 30.0, 45.0)
 
@@ -200,11 +201,11 @@ class YawLimitResult:
         d["claimed_respected"] = self.claimed_respected
         return d
 
-    def row(self) -> dict[str, Any]:
+    def row(self) -> YawLimitRow:
         """The table's fields (plain values)."""
         d = self.to_dict()
         d.pop("pattern")
-        return d
+        return cast(YawLimitRow, d)
 
 
 MIN_WINDOW_DEG = 0.01
@@ -446,7 +447,7 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
 def yaw_limit_rows(preset: str = "paper", windows: tuple[float, ...] = DEFAULT_WINDOWS_DEG,
                    collectives: tuple[str, ...] = COLLECTIVES, seed: int = 0, *,
                    enforce: tuple[str, ...] = ("substep",), noise_flights: int = 0,
-                   **kwargs: Any) -> list[dict[str, Any]]:
+                   **kwargs: Any) -> list[YawLimitRow]:
     """One plain dict per (window, collective, enforce): :meth:`YawLimitResult.row` plus the
     pattern's forces; deterministic for a given seed. ``kwargs`` go to :func:`yaw_limit`."""
     rows = []
