@@ -173,11 +173,11 @@ def test_horizon_errors_of_a_run_match_a_direct_one_step_computation(tmp_path):
     """k = 1: the model's one-step predictions on its own trial, computed here directly."""
     import torch
 
-    from ionocraft.analysis.mbrl_runs import horizon_errors
     from ionocraft.experiments.mbrl import run_experiment
     from ionocraft.mbrl import MBRLConfig, ModelConfig, PlannerConfig, TrainConfig
     from ionocraft.models import load_dynamics
     from ionocraft.runs import RunLayout, load_trial_flights
+    from ionocraft.runs.analyses import horizon_errors
 
     cfg = MBRLConfig(n_robots=2, n_trials=1, max_steps=30, random_steps=30, seed=2,
                      planner=PlannerConfig("random", horizon=2, n_candidates=8),

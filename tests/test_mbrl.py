@@ -401,7 +401,8 @@ def test_planner_ceiling_rows_and_bad_input():
 
 def test_mimic_similarity_scores_every_robot_against_chance(tmp_path):
     from ionocraft.control.lie_bracket import LieBracketController
-    from ionocraft.experiments.mbrl import _save_npz, mimic_similarity
+    from ionocraft.experiments.mbrl import mimic_similarity
+    from ionocraft.runs import save_flights
 
     cfg = MBRLConfig(condition="attitude", n_robots=3, n_trials=1, max_steps=30,
                      planner=PlannerConfig("constrained", horizon=2, n_candidates=0),
@@ -415,7 +416,7 @@ def test_mimic_similarity_scores_every_robot_against_chance(tmp_path):
     fl = load_flights(out / "flights" / "trial_1.npz")
     fl.steps[:] = 30
     fl.choices[:, :25] = [names.index(p) for p in LieBracketController(eps_s=0.05).sequence(25)]
-    _save_npz(out / "flights" / "trial_1.npz", fl)
+    save_flights(out / "flights" / "trial_1.npz", fl)
     ideal = mimic_similarity(out, starts=(0,), n_draws=200)[0]
     assert ideal["robots"] == 3 and ideal["match_mean"] == 1.0
     assert ideal["above_chance_p95"] == 1.0 and ideal["neighbour_transitions"] == 1.0
@@ -445,9 +446,10 @@ def test_run_comparison_keeps_every_run_of_every_condition(tmp_path):
 
 
 def test_flight_phases_scores_long_flights_only(tmp_path):
-    from ionocraft.experiments.mbrl import _save_npz, flight_phases
+    from ionocraft.experiments.mbrl import flight_phases
     from ionocraft.mbrl import Flights
     from ionocraft.rollout import StopReason
+    from ionocraft.runs import save_flights
 
     t = np.arange(1001) * 0.01
     states = np.full((3, 1001, 12), np.nan)
@@ -460,7 +462,7 @@ def test_flight_phases_scores_long_flights_only(tmp_path):
     fl = Flights(states, np.zeros((3, 1000, 4)), -np.ones((3, 1000), np.int64), steps, stop,
                  0.01, 1000)
     (tmp_path / "flights").mkdir()
-    _save_npz(tmp_path / "flights" / "trial_1.npz", fl)
+    save_flights(tmp_path / "flights" / "trial_1.npz", fl)
     write_csv(tmp_path / "trials.csv", [{"trial": k, "robot": 0} for k in (0, 1)])
     st = flight_phases(tmp_path)
     assert st["trial"] == 1 and st["robots"] == 2 and st["coherent"] == 2

@@ -189,12 +189,66 @@ def test_the_run_folder_file_names_are_spelled_in_one_module():
              "run_meta.json"}
     found = []
     for mod, path in modules().items():
-        if mod in ("ionocraft.runs",):
+        if mod in ("ionocraft.runs.layout",):
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Constant) and node.value in names:
                 found.append((mod, node.value))
     assert not found, found
+
+
+MAX_MODULE_LINES = 500
+"""No module over this many lines (issue 27): a module that grows past it holds several
+concerns, and is split by them."""
+
+
+def test_no_module_is_over_500_lines():
+    sizes = {m: len(p.read_text().splitlines()) for m, p in modules().items()}
+    big = sorted((n, m) for m, n in sizes.items() if n > MAX_MODULE_LINES)
+    assert not big, f"modules over {MAX_MODULE_LINES} lines: {big}"
+
+
+def _imports_of(package: str) -> set[str]:
+    """The packages that modules of ``package`` import (every import)."""
+    return package_graph().get(package, set())
+
+
+def test_each_floor_imports_only_what_is_below_it():
+    """The floors, pinned (issue 27): the Lie-bracket maths (``analysis``) reads no run and
+    knows no learning; ``runtime`` (threads, resources, files, the unit store) imports nothing
+    of the robot; the rollout engine knows neither the learning data nor the planners; the
+    planners take their rollout models from ``models`` and never the other way round; the
+    typed records are the ground floor."""
+    assert _imports_of("analysis") & {"runs", "mbrl", "models", "planners", "experiments",
+                                      "report", "commands"} == set()
+    assert _imports_of("runtime") - {"runtime", "records"} == set()
+    assert _imports_of("rollout") & {"models", "planners", "mbrl"} == set()
+    assert "planners" not in _imports_of("models")
+    assert _imports_of("records") == set()
+
+
+def test_one_flight_loop():
+    """Only the rollout engine flies a ``BatchSimulator`` step after step; the environments
+    step it once per call, and the benchmarks time it (issue 27: the yaw limit's flights go
+    through ``rollout()`` too)."""
+    allowed = {"ionocraft.rollout", "ionocraft.env.single", "ionocraft.env.vector",
+               "ionocraft.bench.contention", "ionocraft.bench.sim"}
+    found = []
+    for mod, path in modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr == "step" and isinstance(node.func.value, ast.Attribute
+                                                                | ast.Name)
+                    and "sim" in ast.unparse(node.func.value)):
+                found.append(mod)
+    assert set(found) <= allowed, sorted(set(found) - allowed)
+
+
+def test_rollout_models_live_in_models_and_controllers_in_control():
+    names = {p.stem for p in (SRC / "planners").glob("*.py")}
+    assert not names & {"oracle", "function", "tracking"}, names
+    assert {"oracle", "function"} <= {p.stem for p in (SRC / "models").glob("*.py")}
+    assert (SRC / "control" / "tracking.py").is_file()
 
 
 def main() -> None:

@@ -221,8 +221,8 @@ def _print_digests(console: Any, dirs: list[Path]) -> None:
     """One line per run folder: last / best median, crashes, crash-free-from trial."""
     from rich.table import Table
 
-    from ionocraft.analysis.mbrl_runs import run_digest
     from ionocraft.runs import RunLayout, read_csv
+    from ionocraft.runs.analyses import run_digest
 
     table = Table(title="runs (MPC trials; yaw rate deg/s)", show_edge=False)
     for col in ("run", "trials", "last median", "best median (trial)", "max",

@@ -14,7 +14,7 @@ deletes only the run's own files, after checking that config.json is a whole run
 configuration; anything else in the folder is kept. Figures are drawn from these files
 (:mod:`ionocraft.report.mbrl_plots`).
 
-The analyses of written runs live in :mod:`ionocraft.analysis.mbrl_runs` (:func:`run_digest`,
+The analyses of written runs live in :mod:`ionocraft.runs.analyses` (:func:`run_digest`,
 :func:`mimic_similarity`, :func:`flight_phases`, ...); they, and the data layer's names, are
 importable from here as before.
 """
@@ -30,13 +30,6 @@ from typing import Any, cast
 
 import numpy as np
 
-from ionocraft.analysis.mbrl_runs import (
-    flight_phases,
-    mimic_similarity,
-    primitive_similarity,
-    run_digest,
-    similarity_null,
-)
 from ionocraft.mbrl import (
     REFERENCES,
     Flights,
@@ -54,14 +47,21 @@ from ionocraft.runs import (
     TRIAL_COLUMNS,
     InconsistentRun,
     RunLayout,
-    _save_npz,
     check_rows_digest,
     discard_run,
     load_config,
     load_flights,
     read_csv,
     read_run_config,
+    save_flights,
     write_csv,
+)
+from ionocraft.runs.analyses import (
+    flight_phases,
+    mimic_similarity,
+    primitive_similarity,
+    run_digest,
+    similarity_null,
 )
 from ionocraft.runtime.files import atomic_write_text
 from ionocraft.runtime.folders import FolderLock, check_output_dir
@@ -213,11 +213,11 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
         trials = range(1, (oracle_trials if kind in ("oracle", "level") else k_ref) + 1)
         recs, fls = run_reference(kind, config, list(trials))
         ref_records += recs
-        _save_npz(layout.reference_flights(kind), fls[0], recs)
+        save_flights(layout.reference_flights(kind), fls[0], recs)
         if kind == "lie_bracket":  # the paper's "ideal" line: no noise
             recs0, fls0 = run_reference(kind, config, [1], noise=False)
             ref_records += recs0
-            _save_npz(layout.reference_flights(f"{kind}_noise_free"), fls0[0], recs0)
+            save_flights(layout.reference_flights(f"{kind}_noise_free"), fls0[0], recs0)
         info["wall_s"][f"ref_{kind}"] = time.perf_counter() - t0
         write_csv(layout.references, ref_records)
         _atomic_write(layout.run_info, json.dumps(info, indent=2))
@@ -228,7 +228,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
     t_start = time.perf_counter()
 
     def on_trial(res: TrialResult, run: MBRLRun) -> None:
-        _save_npz(layout.trial_flights(res.trial), res.flights, res.records)
+        save_flights(layout.trial_flights(res.trial), res.flights, res.records)
         if res.dynamics is not None and keep_models != "none":
             name = f"trial_{res.trial}" if keep_models == "all" else "last"
             save_dynamics(res.dynamics, layout.model(name), extra={"trial": res.trial})

@@ -37,7 +37,7 @@ Modules: :mod:`~ionocraft.mbrl.config` (:class:`MBRLConfig`, :class:`PlannerConf
 :func:`run_mbrl`), :mod:`~ionocraft.mbrl.references` and :mod:`~ionocraft.mbrl.stats`. Every
 public name is importable from ``ionocraft.mbrl`` itself. Files, resume and the analyses of
 finished runs are :mod:`ionocraft.experiments.mbrl`, :mod:`ionocraft.runs` and
-:mod:`ionocraft.analysis.mbrl_runs`.
+:mod:`ionocraft.runs.analyses`.
 """
 
 

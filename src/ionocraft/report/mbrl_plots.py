@@ -26,7 +26,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ionocraft.analysis.mbrl_runs import primitive_similarity  # noqa: E402
 from ionocraft.control.lie_bracket import PRIMITIVE_NAMES  # noqa: E402
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_BRACKET_DEG_S  # noqa: E402
 from ionocraft.records import CRASHED, PUBLISHED, YAW_RATE, FlightMetric, TrialRow  # noqa: E402
@@ -38,6 +37,7 @@ from ionocraft.runs import (  # noqa: E402
     read_trials,
     run_settings,
 )
+from ionocraft.runs.analyses import primitive_similarity  # noqa: E402
 
 RUN_COLORS = [(220 / 255, 170 / 255, 0.0), (0.0, 0.0, 200 / 255), (0.2, 0.6, 0.2),
               (0.7, 0.1, 0.1), (0.4, 0.4, 0.4), (0.5, 0.2, 0.7)]

@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from ionocraft.analysis.mbrl_runs import flight_phases, mimic_similarity, run_digest
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_PEAK
 from ionocraft.paper import NAIVE_REWARD_CRASH_FRACTION as PAPER_NAIVE_CRASH
 from ionocraft.records import YAW_RATE, SummaryRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.runs import beyond_run_names, load_trial_flights, run_settings, write_csv
+from ionocraft.runs.analyses import flight_phases, mimic_similarity, run_digest
 from ionocraft.runtime.store import UnitStore
 
 

@@ -385,10 +385,10 @@ HORIZONS = (1, 5, 10, 20)
 
 def _horizon_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     """Where the yaw is lost: each limit-study run's last model, rolled out open loop on its
-    own last flights and on its oracle's (:func:`ionocraft.analysis.mbrl_runs.horizon_errors`),
+    own last flights and on its oracle's (:func:`ionocraft.runs.analyses.horizon_errors`),
     beside persistence and the noise floor."""
-    from ionocraft.analysis.mbrl_runs import horizon_errors
     from ionocraft.runs import RunLayout, load_config
+    from ionocraft.runs.analyses import horizon_errors
     from ionocraft.runtime.store import UnitStore
 
     body, flat = [], []

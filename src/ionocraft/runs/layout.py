@@ -1,10 +1,10 @@
-"""The data layer: what a run folder holds and how its files are read and written.
+"""What a run folder holds and how its files are read and written (:mod:`ionocraft.runs`).
 
 This is the one module that knows the file names and formats of an MBRL run folder
 (:class:`RunLayout`) and of a reproduction folder's metadata (:data:`RUN_META`). The
 experiments write through it (:mod:`ionocraft.experiments.mbrl`), the analyses
-(:mod:`ionocraft.analysis.mbrl_runs`), the report (:mod:`ionocraft.report`) and the commands
-read through it; it imports neither of them.
+(:mod:`ionocraft.runs.analyses`), the report (:mod:`ionocraft.report`) and the commands
+read through it; it imports none of them.
 
 An MBRL run folder (``ionocraft mbrl --out``, or a reproduction's ``work/mbrl__...``)::
 
@@ -215,7 +215,7 @@ def _read_if_written(path: Path) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- flights
-def _save_npz(path: Path, flights: Flights, rows: Sequence[Mapping[str, Any]] | None = None
+def save_flights(path: Path, flights: Flights, rows: Sequence[Mapping[str, Any]] | None = None
               ) -> None:
     """``flights`` to ``path``, with :func:`rows_digest` of their table ``rows`` if given."""
     arrays: dict[str, Any] = flights.to_arrays()
@@ -454,4 +454,4 @@ __all__ = ["CONFIG_KEYS", "REFERENCE_COLUMNS", "REPRODUCE_CONFIG", "RUN_META", "
            "rows_digest", "beyond_run_names", "discard_run", "is_run",
            "load_config", "load_flights", "load_trial_flights", "read_csv", "read_references",
            "read_run_config", "read_run_meta", "read_trials", "run_is_quick", "run_settings",
-           "write_csv", "write_run_meta"]
+           "save_flights", "write_csv", "write_run_meta"]

@@ -1,5 +1,5 @@
-"""Analyses of written MBRL runs, from the files only (:mod:`ionocraft.runs`), never by
-re-running them.
+"""Analyses of written MBRL runs, from the files only (:mod:`ionocraft.runs.layout`), never
+by re-running them.
 
 * :func:`run_digest` -- one comparison line per run: last/best median, crash-free-from trial,
   crashes with >= 20 s of data;
@@ -24,7 +24,7 @@ import numpy as np
 from ionocraft.analysis.oscillation import attitude_phase
 from ionocraft.control.lie_bracket import PRIMITIVE_NAMES, LieBracketController
 from ionocraft.records import YAW_RATE
-from ionocraft.runs import RunLayout, load_trial_flights, read_csv
+from ionocraft.runs.layout import RunLayout, load_trial_flights, read_csv
 
 
 def primitive_similarity(chosen: Sequence[str], reference: Sequence[str],
@@ -216,7 +216,7 @@ def horizon_errors(run_dir: str | Path, flights: str = "trial", *, model: str = 
     """
     from ionocraft.models import load_dynamics
     from ionocraft.models.logs import FlightLog, multistep_errors
-    from ionocraft.runs import load_flights
+    from ionocraft.runs.layout import load_flights
 
     layout = RunLayout(Path(run_dir))
     dyn = load_dynamics(layout.model(model))
