@@ -21,7 +21,7 @@ MODULES = [
     "ionocraft", "ionocraft.env", "ionocraft.params", "ionocraft.dynamics", "ionocraft.sim",
     "ionocraft.robots", "ionocraft.rewards", "ionocraft.planners", "ionocraft.models",
     "ionocraft.models.logs", "ionocraft.models.gemm_path", "ionocraft.mbrl", "ionocraft.mbrl.envs",
-    "ionocraft.models.function", "ionocraft.seeding", "ionocraft.runs", "ionocraft.runs.layout",
+    "ionocraft.models.function", "ionocraft.seeding", "ionocraft.runs",
     "ionocraft.control", "ionocraft.control.yaw_limit", "ionocraft.analysis.controllability",
     "ionocraft.analysis.lie",
     "ionocraft.analysis.oscillation", "ionocraft.runs.analyses", "ionocraft.report.plots",
