@@ -8,6 +8,7 @@ Unit ``mbrl/<name>/<condition>/seed<k>`` wrote its run folder at
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,8 @@ import numpy as np
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_PEAK
 from ionocraft.paper import NAIVE_REWARD_CRASH_FRACTION as PAPER_NAIVE_CRASH
 from ionocraft.records import YAW_RATE, SummaryRow
-from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
+from ionocraft.report.document import Document, Figure, Paragraph, Table
+from ionocraft.report.sections import Section, with_prefix
 from ionocraft.runs import beyond_run_names, load_trial_flights, run_settings, write_csv
 from ionocraft.runs.analyses import flight_phases, mimic_similarity, run_digest
 from ionocraft.runtime.store import UnitStore
@@ -75,11 +77,7 @@ def _learning(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     )
     from ionocraft.report.mbrl_plots import plot_seed_curves
 
-    doc.add(Heading("MBRL learning curves over seeds (Fig. yaw-learn)"))
     groups = _seed_groups(res, "learning_curve")
-    if not groups:
-        doc.add(Paragraph("*Not run.*"))
-        return
     doc.add(Paragraph(
         "The published learning pipeline: the `paper` preset, random shooting N = 500, "
         "H = 5, the code's reward (psi^2 inside |theta|, |phi| < 10 deg, -(theta^2 + phi^2) "
@@ -175,7 +173,6 @@ def _learning(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
 
 
 def _crashes(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    doc.add(Heading("Crash rates: sliding-mode vs naive reward"))
     rows = []
     for name, label in (("learning_curve", "sliding (code: psi^2)"), ("naive_reward", "naive")):
         for k in _runs(res, name):
@@ -190,9 +187,6 @@ def _crashes(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                          "n/a" if math.isnan(frac) else f"{100 * frac:.0f} %",
                          "0 % (>= 20 s data)" if name == "learning_curve"
                          else f"~{100 * PAPER_NAIVE_CRASH:.0f} % of trials"])
-    if not rows:
-        doc.add(Paragraph("*Not run.*"))
-        return
     doc.add(Table(["reward", "condition", "seed", "crashed, all MPC flights",
                    "flights with >= 20 s of training data", "crashed", "paper"], rows))
 
@@ -200,11 +194,7 @@ def _crashes(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
 def _mimic(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.mbrl_plots import plot_primitives
 
-    doc.add(Heading("Learning to mimic the Lie bracket (Fig. yaw-actions)"))
     keys = _runs(res, "mimic")
-    if not keys:
-        doc.add(Paragraph("*Not run.*"))
-        return
     for k in keys:
         d = run_dir(out, k)
         if _no_run_folder(doc, k, d):
@@ -243,11 +233,7 @@ def _mimic(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
 def _response(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.mbrl_plots import plot_euler_response
 
-    doc.add(Heading("Euler-angle response of one MBRL flight (Fig. yaw-response)"))
     keys = _runs(res, "learning_curve")
-    if not keys:
-        doc.add(Paragraph("*Not run.*"))
-        return
     k = keys[0]
     d = run_dir(out, k)
     if _no_run_folder(doc, k, d):
@@ -323,19 +309,28 @@ def _describe(cfg: dict[str, Any]) -> tuple[str, str]:
     return model, planner
 
 
-def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    from ionocraft.report.mbrl_plots import plot_planner_ceiling, plot_run_comparison
-
-    doc.add(Heading("Beyond the paper: models and planners"))
+def _beyond_units(res: dict[str, dict[str, Any]], out: Path) -> tuple[
+        dict[str, dict[str, Any]], list[str], list[dict[str, Any]]]:
+    """Each MBRL unit's run configuration, the units the comparison shows (not the
+    constrained planner's) and the planner-ceiling rows."""
     configs = {k: _run_config(out, k) for k in sorted(res) if k.startswith("mbrl/")}
     keys = [k for k, c in configs.items()
             if c and c.get("planner", {}).get("name") != "constrained"]
     ceiling = [r for k in sorted(res) if k.startswith("planner_ceiling/")
                for r in res[k]["rows"]]
+    return configs, keys, ceiling
+
+
+def _beyond_run(res: dict[str, dict[str, Any]], out: Path) -> bool:
+    _, keys, ceiling = _beyond_units(res, out)
     beyond = beyond_run_names(out)
-    if not ceiling and not any(k.split("/")[1] in beyond for k in keys):
-        doc.add(Paragraph("*Not run (`ionocraft reproduce --beyond`).*"))
-        return
+    return bool(ceiling) or any(k.split("/")[1] in beyond for k in keys)
+
+
+def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    from ionocraft.report.mbrl_plots import plot_planner_ceiling, plot_run_comparison
+
+    configs, keys, ceiling = _beyond_units(res, out)
     doc.add(Paragraph(
         f"The aim: on the honest yaw-rate metric, with no crash, a median at the last trial "
         f"above the Lie-bracket peak of {PAPER_LIE_PEAK} deg/s in both conditions. "
@@ -399,6 +394,19 @@ def _beyond(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                               "tables/planner_ceiling.csv)."))
 
 
-def mbrl_sections(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    for section in (_learning, _crashes, _mimic, _response, _beyond):
-        section(doc, res, out)
+def _has_run(*names: str) -> Callable[[dict[str, dict[str, Any]], Path], bool]:
+    return with_prefix(*(f"mbrl/{n}/" for n in names))
+
+
+SECTIONS = (
+    Section("MBRL learning curves over seeds (Fig. yaw-learn)", _learning,
+            _has_run("learning_curve")),
+    Section("Crash rates: sliding-mode vs naive reward", _crashes,
+            _has_run("learning_curve", "naive_reward")),
+    Section("Learning to mimic the Lie bracket (Fig. yaw-actions)", _mimic, _has_run("mimic")),
+    Section("Euler-angle response of one MBRL flight (Fig. yaw-response)", _response,
+            _has_run("learning_curve")),
+    Section("Beyond the paper: models and planners", _beyond, _beyond_run,
+            not_run="*Not run (`ionocraft reproduce --beyond`).*"),
+)
+"""The MBRL sections of the report, in order (:mod:`ionocraft.report.sections`)."""

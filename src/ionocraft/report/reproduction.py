@@ -15,8 +15,9 @@ from typing import Any
 
 from ionocraft import paper as _paper
 from ionocraft.records import YAW_RATE
-from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
+from ionocraft.report.document import Document, Figure, Paragraph, Table
 from ionocraft.report.plots import plt
+from ionocraft.report.sections import Section, draw_sections, with_prefix
 from ionocraft.runs import run_is_quick, write_csv
 from ionocraft.runtime.store import atomic_write_json, atomic_write_text
 
@@ -51,7 +52,6 @@ def _dev(ours: float, paper: float) -> str:
 
 # ------------------------------------------------------------------------ sections
 def _controllability(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    doc.add(Heading("Linear controllability and the Lie bracket"))
     rows = []
     for key, r in sorted(res.items()):
         if not key.startswith("controllability/"):
@@ -63,9 +63,6 @@ def _controllability(doc: Document, res: dict[str, dict[str, Any]], out: Path) -
                      "[" + ", ".join(r["bracket_fg_symbolic"]) + "]",
                      str([round(v, 6) for v in r["bracket_fg_at_hover"]]), str(acc)])
         atomic_write_json(out / "tables" / f"controllability_{r['preset']}.json", r)
-    if not rows:
-        doc.add(Paragraph("*Not run.*"))
-        return
     doc.add(Table(["preset", "n", "rank W_c (Kalman)", "rank [A - 0 I, B] (Hautus)",
                    "uncontrollable", "[f, g] (symbolic)", "[f, g] at hover",
                    "Lie-algebra rank at hover"], rows,
@@ -81,11 +78,7 @@ def _controllability(doc: Document, res: dict[str, dict[str, Any]], out: Path) -
 
 
 def _lie_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    doc.add(Heading("Table II: Lie-bracket hold time vs yaw rate vs simulation stop"))
     keys = sorted(k for k in res if k.startswith("lie_table/"))
-    if not keys:
-        doc.add(Paragraph("*Not run.*"))
-        return
     panels: list[_Panel] = []
     for key in keys:
         r = res[key]
@@ -192,11 +185,7 @@ def _plot_table2(panels: list[_Panel], path: Path) -> Path:
 
 
 def _crash_claim(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    doc.add(Heading("Crash claim: open-loop Lie bracket with assembly variation"))
     keys = sorted(k for k in res if k.startswith("crash_claim/"))
-    if not keys:
-        doc.add(Paragraph("*Not run.*"))
-        return
     by_noise = {res[k]["noise_std"]: res[k]["rows"] for k in keys}
     eps = [row["eps_s"] for row in next(iter(by_noise.values()))]
     header = ["eps (s)"] + [f"crashed, sigma = {s:g}" for s in by_noise] + ["paper"]
@@ -217,11 +206,7 @@ def _crash_claim(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> No
 
 
 def _stabilised(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    doc.add(Heading("Stabilised Lie bracket (bracket + attitude feedback)"))
     keys = sorted(k for k in res if k.startswith("stabilised/"))
-    if not keys:
-        doc.add(Paragraph("*Not run.*"))
-        return
     rows = []
     flat = []
     for k in keys:
@@ -245,23 +230,10 @@ def _stabilised(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> Non
                           "the bracket."))
 
 
-def _yaw_limit(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    from ionocraft.report.yaw_limit_section import yaw_limit_section
-
-    yaw_limit_section(doc, res, out)
-
-
-def _mbrl(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    from ionocraft.report.mbrl_section import mbrl_sections
-
-    mbrl_sections(doc, res, out)
-
-
 def _run_time(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     """Each unit's wall time and peak memory, and each invocation's (``timings.json``)."""
     from ionocraft.runtime.store import UnitStore
 
-    doc.add(Heading("Run time and memory"))
     timings = UnitStore(out).timings()
     units = {k: t for k, t in timings["units"].items() if k in res and isinstance(t, dict)
              and isinstance(t.get("wall_s"), int | float)}
@@ -293,6 +265,26 @@ def _run_time(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                               "10); a resumed run adds a row. Peak RSS: the main process."))
 
 
+def sections() -> tuple[Section, ...]:
+    """The report's sections, in order: the analytic ones, the MBRL ones
+    (:mod:`~ionocraft.report.mbrl_section`), the yaw limit
+    (:mod:`~ionocraft.report.yaw_limit_section`), the run's time and memory."""
+    from ionocraft.report.mbrl_section import SECTIONS as MBRL
+    from ionocraft.report.yaw_limit_section import SECTION as YAW_LIMIT
+
+    return (
+        Section("Linear controllability and the Lie bracket", _controllability,
+                with_prefix("controllability/")),
+        Section("Table II: Lie-bracket hold time vs yaw rate vs simulation stop", _lie_table,
+                with_prefix("lie_table/")),
+        Section("Crash claim: open-loop Lie bracket with assembly variation", _crash_claim,
+                with_prefix("crash_claim/")),
+        Section("Stabilised Lie bracket (bracket + attitude feedback)", _stabilised,
+                with_prefix("stabilised/")),
+        *MBRL, YAW_LIMIT,
+        Section("Run time and memory", _run_time, lambda res, out: True))
+
+
 def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = None, *,
                  quick: bool | None = None, source: str | None = None) -> Path:
     """Write tables, figures, report.md and report.html for the results in ``out``.
@@ -315,9 +307,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]] | None = No
           "beside them. Settings: `config.toml`. Presets: `paper` reproduces the published "
           "implementation (lever arm applied twice, forward Euler, initial attitude "
           "U(+-pi/16), planner forces 0-0.75 mN); `physical` is the SI-consistent model."))
-    for section in (_controllability, _lie_table, _crash_claim, _stabilised, _mbrl, _yaw_limit,
-                    _run_time):
-        section(doc, res, out)
+    draw_sections(doc, sections(), res, out)
     md = out / "report.md"
     atomic_write_text(md, doc.to_markdown(relative_to=out))
     atomic_write_text(out / "report.html", doc.to_html())

@@ -26,6 +26,7 @@ import numpy as np
 from ionocraft.records import YAW_RATE, YawLimitRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.plots import plt
+from ionocraft.report.sections import Section, with_prefix
 from ionocraft.rewards import reward_window_deg
 from ionocraft.runs import write_csv
 
@@ -450,11 +451,7 @@ def _horizon_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> 
 
 
 def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
-    doc.add(Heading("The yaw limit: how fast this robot can yaw"))
     rows = _rows(res)
-    if not rows:
-        doc.add(Paragraph("*Not run.*"))
-        return
     doc.add(Paragraph(
         "The highest yaw rate the robot sustains from rest over 10 s with |theta|, |phi| <= L, "
         "its thrusters in the planner's force range and zero-order hold at the control rate: "
@@ -481,4 +478,8 @@ def yaw_limit_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) 
     _fractions(doc, rows, res, out)
 
 
-__all__ = ["limit_at", "reward_window_deg", "yaw_limit_section"]
+SECTION = Section("The yaw limit: how fast this robot can yaw", yaw_limit_section,
+                  with_prefix(PREFIX))
+"""The report's yaw-limit section (:mod:`ionocraft.report.sections`)."""
+
+__all__ = ["SECTION", "limit_at", "reward_window_deg", "yaw_limit_section"]
