@@ -37,87 +37,131 @@ def _typed(value: Any, tp: Any, key: str, parse: bool) -> Any:
     returned as it is; NumPy scalars pass, a nested dataclass must be an instance of it.
     In both, ``int`` rejects booleans and ``float`` accepts integers.
     """
-    import math
-    import numbers
-
     origin = get_origin(tp)
     if tp is Any:
         return value
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-        if not parse:
-            if not isinstance(value, tp):
-                raise ConfigError(f"{key}: expected a {tp.__name__}, got {_describe(value)}")
-            return value
-        if not isinstance(value, dict):
-            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
-        return from_dict(tp, value, prefix=key)
+        return _typed_dataclass(value, tp, key, parse)
     if origin in (typing.Union, types.UnionType):
-        errors = []
-        for option in get_args(tp):
-            if option is type(None):
-                if value is None:
-                    return None
-                continue
-            try:
-                return _typed(value, option, key, parse)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if errors else f"{key}: unexpected value {value!r}")
+        return _typed_union(value, tp, key, parse)
     if origin is Literal:
         if value not in get_args(tp):
             raise ConfigError(f"{key}: must be one of {list(get_args(tp))}, got {value!r}")
         return value
     if origin is dict or tp is dict:
-        if not isinstance(value, dict):
-            got = type(value).__name__ if parse else _describe(value)
-            raise ConfigError(f"{key}: expected a table, got {got}")
-        args = get_args(tp)
-        item = args[1] if len(args) == 2 else Any
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise ConfigError(f"{key}: keys must be strings, got {k!r}")
-            out[k] = _typed(v, item, f"{key}.{k}", parse)
-        return out if parse else value
+        return _typed_dict(value, tp, key, parse)
     if origin in (list, tuple) or tp in (list, tuple):
-        if not isinstance(value, list | tuple):
-            got = type(value).__name__ if parse else _describe(value)
-            raise ConfigError(f"{key}: expected a list, got {got}")
-        args = get_args(tp)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(value) != len(args):
-                raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
-            items = [_typed(v, a, f"{key}[{i}]", parse)
-                     for i, (v, a) in enumerate(zip(value, args, strict=True))]
-        else:
-            item = args[0] if args else Any
-            items = [_typed(v, item, f"{key}[{i}]", parse) for i, v in enumerate(value)]
-        if not parse:
-            return value
-        return tuple(items) if (origin is tuple or tp is tuple) else items
-    # scalars: parsed data holds Python's own types; objects made in code may hold NumPy's
-    bools: tuple[type, ...] = (bool,) if parse else (bool, _np_bool())
-    integral: Any = int if parse else numbers.Integral
-    real: Any = int | float if parse else numbers.Real
-    if tp is bool:
-        if not isinstance(value, bools):
-            raise ConfigError(f"{key}: expected true/false, got {_describe(value)}")
-        return value
-    if tp is int:
-        if isinstance(value, bools) or not isinstance(value, integral):
-            raise ConfigError(f"{key}: expected an integer, got {_describe(value)}")
-        return value
-    if tp is float:
-        if isinstance(value, bools) or not isinstance(value, real):
-            raise ConfigError(f"{key}: expected a number, got {_describe(value)}")
-        if parse and not math.isfinite(value):  # TOML's nan and inf
-            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
-        return float(value) if parse else value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {_describe(value)}")
-        return value
+        return _typed_sequence(value, tp, key, parse)
+    for scalar, check in _SCALAR_CHECKS:  # by identity: any annotation, hashable or not
+        if tp is scalar:
+            return check(value, key, parse)
     raise TypeError(f"unsupported config type {tp!r} for {key}")
+
+
+def _typed_dataclass(value: Any, tp: type, key: str, parse: bool) -> Any:
+    """A nested schema: parsed data is a table built into ``tp``; in code, an instance."""
+    if not parse:
+        if not isinstance(value, tp):
+            raise ConfigError(f"{key}: expected a {tp.__name__}, got {_describe(value)}")
+        return value
+    if not isinstance(value, dict):
+        raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+    return from_dict(tp, value, prefix=key)
+
+
+def _typed_union(value: Any, tp: Any, key: str, parse: bool) -> Any:
+    """``X | Y | None``: the first option that accepts ``value``; else the first option's
+    message."""
+    errors = []
+    for option in get_args(tp):
+        if option is type(None):
+            if value is None:
+                return None
+            continue
+        try:
+            return _typed(value, option, key, parse)
+        except ConfigError as exc:
+            errors.append(str(exc))
+    raise ConfigError(errors[0] if errors else f"{key}: unexpected value {value!r}")
+
+
+def _typed_dict(value: Any, tp: Any, key: str, parse: bool) -> Any:
+    """``dict[str, X]``: string keys, every value an ``X`` (keys named ``key.k``)."""
+    if not isinstance(value, dict):
+        got = type(value).__name__ if parse else _describe(value)
+        raise ConfigError(f"{key}: expected a table, got {got}")
+    args = get_args(tp)
+    item = args[1] if len(args) == 2 else Any
+    out = {}
+    for k, v in value.items():
+        if not isinstance(k, str):
+            raise ConfigError(f"{key}: keys must be strings, got {k!r}")
+        out[k] = _typed(v, item, f"{key}.{k}", parse)
+    return out if parse else value
+
+
+def _typed_sequence(value: Any, tp: Any, key: str, parse: bool) -> Any:
+    """``list[X]``, ``tuple[X, ...]`` or fixed ``tuple[X, Y]`` (items named ``key[i]``);
+    parsed data becomes a tuple where ``tp`` says tuple."""
+    origin = get_origin(tp)
+    if not isinstance(value, list | tuple):
+        got = type(value).__name__ if parse else _describe(value)
+        raise ConfigError(f"{key}: expected a list, got {got}")
+    args = get_args(tp)
+    if origin is tuple and args and args[-1] is not Ellipsis:
+        if len(value) != len(args):
+            raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
+        items = [_typed(v, a, f"{key}[{i}]", parse)
+                 for i, (v, a) in enumerate(zip(value, args, strict=True))]
+    else:
+        item = args[0] if args else Any
+        items = [_typed(v, item, f"{key}[{i}]", parse) for i, v in enumerate(value)]
+    if not parse:
+        return value
+    return tuple(items) if (origin is tuple or tp is tuple) else items
+
+
+# scalars: parsed data holds Python's own types; objects made in code may hold NumPy's
+def _bools(parse: bool) -> tuple[type, ...]:
+    return (bool,) if parse else (bool, _np_bool())
+
+
+def _typed_bool(value: Any, key: str, parse: bool) -> Any:
+    if not isinstance(value, _bools(parse)):
+        raise ConfigError(f"{key}: expected true/false, got {_describe(value)}")
+    return value
+
+
+def _typed_int(value: Any, key: str, parse: bool) -> Any:
+    import numbers
+
+    integral: Any = int if parse else numbers.Integral
+    if isinstance(value, _bools(parse)) or not isinstance(value, integral):
+        raise ConfigError(f"{key}: expected an integer, got {_describe(value)}")
+    return value
+
+
+def _typed_float(value: Any, key: str, parse: bool) -> Any:
+    import math
+    import numbers
+
+    real: Any = int | float if parse else numbers.Real
+    if isinstance(value, _bools(parse)) or not isinstance(value, real):
+        raise ConfigError(f"{key}: expected a number, got {_describe(value)}")
+    if parse and not math.isfinite(value):  # TOML's nan and inf
+        raise ConfigError(f"{key}: must be a finite number, got {value!r}")
+    return float(value) if parse else value
+
+
+def _typed_str(value: Any, key: str, parse: bool) -> Any:
+    if not isinstance(value, str):
+        raise ConfigError(f"{key}: expected a string, got {_describe(value)}")
+    return value
+
+
+_SCALAR_CHECKS: tuple[tuple[type, typing.Callable[[Any, str, bool], Any]], ...] = (
+    (bool, _typed_bool), (int, _typed_int), (float, _typed_float), (str, _typed_str),
+)
 
 
 def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
