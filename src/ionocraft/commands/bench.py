@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from typing import Any
 
 WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention", "robots")
@@ -123,93 +124,134 @@ def title(res: dict[str, Any]) -> str:
             f"{m['usable_cpus']} usable CPU(s)")
 
 
-def table_rows(res: dict[str, Any]) -> list[tuple[str, str, str, str, str]]:
+_Row = tuple[str, str, str, str, str]  # one row of the benchmark table, in COLUMNS order
+
+
+def _row(what: str, ours: str, reference: str = "", ratio: str = "", target: str = "") -> _Row:
+    return (what, ours, reference, ratio, target)
+
+
+def _sim_rows(sim: dict[str, Any]) -> list[_Row]:
+    """Per preset: one robot through ``env.step``, then the kernel at each batch size beside
+    the NumPy reference."""
+    from ionocraft.bench.sim import TARGETS as ST
+
+    rows = []
+    for name, r in sim["presets"].items():
+        rows.append(_row(f"{name}: env.step, 1 robot", f"{r['env_substeps_per_s']:,.0f} substeps/s",
+                         "", "", f">= {ST['one_robot_substeps_per_s']:,}"))
+        for row in r["batches"]:
+            rows.append(_row(f"{name}: kernel, batch {row['batch']}",
+                             f"{row['robot_substeps_per_s']:,.0f} robot-substeps/s",
+                             f"{row['reference_robot_substeps_per_s']:,.0f} (NumPy)",
+                             f"{row['ratio']:.1f}x",
+                             f">= {ST['batch4096_robot_substeps_per_s']:,}"
+                             if row["batch"] == 4096 else (
+                                 f">= {ST['one_robot_substeps_per_s']:,}" if row["batch"] == 1
+                                 else "")))
+    return rows
+
+
+def _gemm_rows(gm: dict[str, Any]) -> list[_Row]:
+    """One row per GEMM path (reduced-precision ones labelled), then the float32 peak and the
+    path planning takes."""
+    rows = []
+    for path, r in gm.get("paths", {}).items():
+        err = "" if r["relative_error"] is None else f"error {r['relative_error']:.1e}"
+        kind = "" if r["float32_accurate"] else (
+            " (reduced precision, emulated: no bf16 instructions)" if r.get("emulated")
+            else " (reduced precision)")
+        rows.append(_row(f"GEMM, {path}{kind}", f"{r['best_gflops']:.0f} GFLOP/s",
+                         f"{gm['threads']} threads", err, ""))
+    chosen = gm.get("chosen_path") or {}
+    rows.append(_row("float32 GEMM peak",
+                     f"{gm['peak_gflops']:.0f} GFLOP/s ({gm.get('peak_path', '?')})",
+                     f"planning: {chosen.get('path', '?')}",
+                     f"choice: {chosen.get('source', '?')}", ""))
+    return rows
+
+
+def _planning_rows(planning: dict[str, Any]) -> list[_Row]:
+    """Random-shooting MPC per robot count, as a fraction of the GEMM peak."""
+    return [_row(f"MPC step N=500 H=5, {row['robots']} robot(s), {planning['profile']}",
+                 f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s, "
+                 f"{row.get('gemm_path', '?')})", "GEMM peak",
+                 f"{row['fraction_of_gemm_peak']:.2f}",
+                 ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
+            for row in planning["random_shooting"]]
+
+
+def _mppi_rows(mp: dict[str, Any]) -> list[_Row]:
+    """MPPI beside pytorch_mppi (no row when the reference was not measured)."""
+    if "ratio" not in mp:
+        return []
+    return [_row("MPPI step N=500 H=5, 1 robot", f"{mp['ours_ms']:.2f} ms",
+                 f"{mp['pytorch_mppi_ms']:.2f} ms (pytorch_mppi)", f"{mp['ratio']:.2f}x",
+                 ">= 1.5x")]
+
+
+def _train_rows(train: dict[str, Any]) -> list[_Row]:
+    """Training throughput per profile and ensemble size, beside the autograd loop where it
+    was measured."""
+    rows = []
+    for row in train["rows"]:
+        ref = ("", "")
+        if "ratio" in row:
+            same = "bit-identical" if row["bit_identical"] else "NOT bit-identical"
+            ref = (f"{row['reference_samples_per_s']:,.0f} (autograd loop)",
+                   f"{row['ratio']:.2f}x, {same}")
+        rows.append(_row(f"training, {row['profile']}, {row['models']} model(s)",
+                         f"{row['samples_per_s']:,.0f} samples/s", *ref,
+                         ">= 3x" if row["models"] > 1 and "ratio" in row else ""))
+    return rows
+
+
+def _e2e_rows(e: dict[str, Any]) -> list[_Row]:
+    """``reproduce --quick``'s wall time and peak memory, and the full run's upper bound."""
+    goal = e["targets"]
+    return [_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
+                 f"peak {e['quick_peak_rss_gib']:.2f} GiB", "",
+                 f"<= {goal['quick_s']:.0f} s, <= {goal['peak_memory_gib']:g} GiB"),
+            _row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
+                 "all flights full length", "", f"<= {goal['full_s'] / 60:.0f} min")]
+
+
+def _contention_rows(c: dict[str, Any]) -> list[_Row]:
+    """Each figure under each thread policy with ``n`` busy processes, beside quiet."""
+    return [_row(f"{row['figure']}, {row['policy']} threads, {n} busy",
+                 f"{row[f'busy{n}_ms']:.1f} ms", f"{row['quiet_ms']:.1f} ms quiet",
+                 f"{row[f'busy{n}_ratio']:.2f}x slower",
+                 f"<= {c['target_ratio']}x" if row["policy"] == "ionocraft" else "")
+            for row in c["rows"] for n in c["busy"]]
+
+
+def _robots_rows(r: dict[str, Any]) -> list[_Row]:
+    """An MBRL trial over robot workers beside one process, and the workers' start cost."""
+    return [_row(f"MBRL trial, {r['robots']} robots x {r['steps']} steps, {r['workers']} "
+                 f"robot workers ({r['threads_per_worker']} thread(s) each)",
+                 f"{r['workers_s']:.1f} s", f"{r['one_process_s']:.1f} s (one process, "
+                 f"{r['threads']} thread(s))",
+                 f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}",
+                 ""),
+            _row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
+                 "", "")]
+
+
+_SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], list[_Row]]], ...] = (
+    ("sim", _sim_rows), ("gemm", _gemm_rows), ("planning", _planning_rows),
+    ("mppi", _mppi_rows), ("train", _train_rows), ("e2e", _e2e_rows),
+    ("contention", _contention_rows), ("robots", _robots_rows),
+)
+"""The table's sections in print order: a ``collect()`` key and the rows it gives."""
+
+
+def table_rows(res: dict[str, Any]) -> list[_Row]:
     """The rows of the benchmark table for a ``collect()`` result (one per figure), in
     :data:`COLUMNS` order."""
-    rows: list[tuple[str, str, str, str, str]] = []
-
-    def add_row(what: str, ours: str, reference: str = "", ratio: str = "",
-                target: str = "") -> None:
-        rows.append((what, ours, reference, ratio, target))
-
-    if "sim" in res:
-        from ionocraft.bench.sim import TARGETS as ST
-
-        for name, r in res["sim"]["presets"].items():
-            add_row(f"{name}: env.step, 1 robot", f"{r['env_substeps_per_s']:,.0f} substeps/s",
-                      "", "", f">= {ST['one_robot_substeps_per_s']:,}")
-            for row in r["batches"]:
-                add_row(f"{name}: kernel, batch {row['batch']}",
-                          f"{row['robot_substeps_per_s']:,.0f} robot-substeps/s",
-                          f"{row['reference_robot_substeps_per_s']:,.0f} (NumPy)",
-                          f"{row['ratio']:.1f}x",
-                          f">= {ST['batch4096_robot_substeps_per_s']:,}"
-                          if row["batch"] == 4096 else (
-                              f">= {ST['one_robot_substeps_per_s']:,}" if row["batch"] == 1
-                              else ""))
-    if "gemm" in res:
-        gm = res["gemm"]
-        for path, r in gm.get("paths", {}).items():
-            err = "" if r["relative_error"] is None else f"error {r['relative_error']:.1e}"
-            kind = "" if r["float32_accurate"] else (
-                " (reduced precision, emulated: no bf16 instructions)" if r.get("emulated")
-                else " (reduced precision)")
-            add_row(f"GEMM, {path}{kind}", f"{r['best_gflops']:.0f} GFLOP/s",
-                      f"{gm['threads']} threads", err, "")
-        chosen = gm.get("chosen_path") or {}
-        add_row("float32 GEMM peak",
-                  f"{gm['peak_gflops']:.0f} GFLOP/s ({gm.get('peak_path', '?')})",
-                  f"planning: {chosen.get('path', '?')}",
-                  f"choice: {chosen.get('source', '?')}", "")
-    if "planning" in res:
-        for row in res["planning"]["random_shooting"]:
-            add_row(f"MPC step N=500 H=5, {row['robots']} robot(s), "
-                      f"{res['planning']['profile']}",
-                      f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s, "
-                      f"{row.get('gemm_path', '?')})", "GEMM peak",
-                      f"{row['fraction_of_gemm_peak']:.2f}",
-                      ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
-    if "mppi" in res and "ratio" in res["mppi"]:
-        mp = res["mppi"]
-        add_row("MPPI step N=500 H=5, 1 robot", f"{mp['ours_ms']:.2f} ms",
-                  f"{mp['pytorch_mppi_ms']:.2f} ms (pytorch_mppi)", f"{mp['ratio']:.2f}x",
-                  ">= 1.5x")
-    if "train" in res:
-        for row in res["train"]["rows"]:
-            ref = ("", "")
-            if "ratio" in row:
-                same = "bit-identical" if row["bit_identical"] else "NOT bit-identical"
-                ref = (f"{row['reference_samples_per_s']:,.0f} (autograd loop)",
-                       f"{row['ratio']:.2f}x, {same}")
-            add_row(f"training, {row['profile']}, {row['models']} model(s)",
-                      f"{row['samples_per_s']:,.0f} samples/s", *ref,
-                      ">= 3x" if row["models"] > 1 and "ratio" in row else "")
-    if "e2e" in res:
-        e = res["e2e"]
-        goal = e["targets"]
-        add_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
-                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "",
-                  f"<= {goal['quick_s']:.0f} s, <= {goal['peak_memory_gib']:g} GiB")
-        add_row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
-                  "all flights full length", "", f"<= {goal['full_s'] / 60:.0f} min")
-    if "contention" in res:
-        c = res["contention"]
-        for row in c["rows"]:
-            for n in c["busy"]:
-                add_row(f"{row['figure']}, {row['policy']} threads, {n} busy",
-                          f"{row[f'busy{n}_ms']:.1f} ms", f"{row['quiet_ms']:.1f} ms quiet",
-                          f"{row[f'busy{n}_ratio']:.2f}x slower",
-                          f"<= {c['target_ratio']}x" if row["policy"] == "ionocraft" else "")
-    if "robots" in res:
-        r = res["robots"]
-        add_row(f"MBRL trial, {r['robots']} robots x {r['steps']} steps, {r['workers']} "
-                  f"robot workers ({r['threads_per_worker']} thread(s) each)",
-                  f"{r['workers_s']:.1f} s", f"{r['one_process_s']:.1f} s (one process, "
-                  f"{r['threads']} thread(s))",
-                  f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}",
-                  "")
-        add_row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
-                  "", "")
+    rows: list[_Row] = []
+    for key, section in _SECTIONS:
+        if key in res:
+            rows += section(res[key])
     return rows
 
 
