@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -266,41 +267,15 @@ def build_config(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.table import Table
 
     from ionocraft import sim
     from ionocraft.report.mbrl_plots import plot_run
     from ionocraft.runs import RunLayout
-    from ionocraft.runtime.folders import check_output_dir
 
     sim.kernels()  # compiled (or loaded) before the run starts, announced once
     console = Console()
     if args.replot:
-        dirs = [Path(d) for d in args.replot]
-        from ionocraft.runs import is_run
-
-        for d in dirs:
-            if not d.is_dir():
-                raise FileNotFoundError(f"--replot: {d or '(empty path)'} is not a folder")
-            if not is_run(d):
-                raise FileNotFoundError(f"--replot: {d} holds no MBRL run (no config.json); "
-                                        "give a folder that `ionocraft mbrl --out` wrote")
-            trials = RunLayout(d).trials
-            if not trials.is_file() or len(trials.read_bytes().strip().splitlines()) < 2:
-                raise ValueError(f"--replot: {d} holds no finished trial yet ({trials.name} "
-                                 "has no rows): nothing to plot")
-        fig_dir = RunLayout(dirs[0]).figures_dir
-        check_output_dir(fig_dir, "--replot figures folder")
-        figs = plot_run(dirs, fig_dir)
-        if len(dirs) > 1:
-            from ionocraft.report.mbrl_plots import plot_run_comparison
-
-            figs.append(plot_run_comparison({d.name: d for d in dirs},
-                                            fig_dir / "mbrl_comparison.png"))
-        _print_digests(console, dirs)
-        for f in figs:
-            console.print(f"figure: {f}")
-        return 0
+        return _replot([Path(d) for d in args.replot], console)
     from ionocraft.experiments.mbrl import run_experiment
 
     config = build_config(args)
@@ -315,6 +290,49 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"[bold]ionocraft mbrl[/bold]: {config.condition}, R = {config.n_robots}, "
                   f"{config.n_trials} trials, planner {config.planner.name}, reward "
                   f"{config.reward}, seed {config.seed} -> {args.out}")
+    out = run_experiment(config, args.out, references=refs, keep_models=args.keep_models,
+                         progress=_progress_printer(console), resume=not args.restart,
+                         restart=args.restart, resources=resources)
+    figs = plot_run([out], RunLayout(out).figures_dir)
+    for f in figs:
+        console.print(f"figure: {f}")
+    return 0
+
+
+def _replot(dirs: list[Path], console: Any) -> int:
+    """``--replot``: redraw the figures of finished runs (a comparison too for several) into
+    the first run's figures folder, without flying anything."""
+    from ionocraft.report.mbrl_plots import plot_run
+    from ionocraft.runs import RunLayout, is_run
+    from ionocraft.runtime.folders import check_output_dir
+
+    for d in dirs:
+        if not d.is_dir():
+            raise FileNotFoundError(f"--replot: {d or '(empty path)'} is not a folder")
+        if not is_run(d):
+            raise FileNotFoundError(f"--replot: {d} holds no MBRL run (no config.json); "
+                                    "give a folder that `ionocraft mbrl --out` wrote")
+        trials = RunLayout(d).trials
+        if not trials.is_file() or len(trials.read_bytes().strip().splitlines()) < 2:
+            raise ValueError(f"--replot: {d} holds no finished trial yet ({trials.name} "
+                             "has no rows): nothing to plot")
+    fig_dir = RunLayout(dirs[0]).figures_dir
+    check_output_dir(fig_dir, "--replot figures folder")
+    figs = plot_run(dirs, fig_dir)
+    if len(dirs) > 1:
+        from ionocraft.report.mbrl_plots import plot_run_comparison
+
+        figs.append(plot_run_comparison({d.name: d for d in dirs},
+                                        fig_dir / "mbrl_comparison.png"))
+    _print_digests(console, dirs)
+    for f in figs:
+        console.print(f"figure: {f}")
+    return 0
+
+
+def _progress_printer(console: Any) -> Callable[[str, dict[str, Any]], None]:
+    """The experiment's ``progress`` callback: one console line per restart, resume and
+    reference summary, and a table per finished trial."""
 
     def progress(event: str, info: dict[str, Any]) -> None:
         if event == "restart":  # under the folder's lock, before the run starts
@@ -331,21 +349,22 @@ def run(args: argparse.Namespace) -> int:
                               f"{s['median']:6.2f} deg/s, max {s['max']:6.2f}, crash rate "
                               f"{s['crash_rate']:.0%}")
             return
-        table = Table(title=f"trial {info['trial']}", show_edge=False)
-        for col in ("controller", "median deg/s", "p95", "max", "published median",
-                    "crashes", "flight s", "model data s", "train s"):
-            table.add_column(col, justify="right")
-        for s in info["summary"]:
-            table.add_row(s["controller"], f"{s['median']:.2f}", f"{s['p95']:.2f}",
-                          f"{s['max']:.2f}", f"{s['published_median']:.2f}",
-                          f"{s['crash_rate']:.0%}", f"{s['mean_flight_time_s']:.2f}",
-                          f"{s['model_data_s_median']:.1f}", f"{info['train_s']:.1f}")
-        console.print(table)
+        console.print(_trial_table(info))
 
-    out = run_experiment(config, args.out, references=refs, keep_models=args.keep_models,
-                         progress=progress, resume=not args.restart,
-                         restart=args.restart, resources=resources)
-    figs = plot_run([out], RunLayout(out).figures_dir)
-    for f in figs:
-        console.print(f"figure: {f}")
-    return 0
+    return progress
+
+
+def _trial_table(info: dict[str, Any]) -> Any:
+    """A finished trial's summary as a rich table, one row per controller."""
+    from rich.table import Table
+
+    table = Table(title=f"trial {info['trial']}", show_edge=False)
+    for col in ("controller", "median deg/s", "p95", "max", "published median",
+                "crashes", "flight s", "model data s", "train s"):
+        table.add_column(col, justify="right")
+    for s in info["summary"]:
+        table.add_row(s["controller"], f"{s['median']:.2f}", f"{s['p95']:.2f}",
+                      f"{s['max']:.2f}", f"{s['published_median']:.2f}",
+                      f"{s['crash_rate']:.0%}", f"{s['mean_flight_time_s']:.2f}",
+                      f"{s['model_data_s_median']:.1f}", f"{info['train_s']:.1f}")
+    return table
