@@ -91,62 +91,18 @@ def save_dynamics(dynamics: LearnedDynamics, path: str | Path,
 def load_dynamics(path: str | Path, *, device: str = "cpu",
                   generators: list[torch.Generator] | None = None) -> LearnedDynamics:
     """Read a pair written by :func:`save_dynamics`; raises :class:`ModelFileError`."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
     st, js = _paths(path)
     for p in (st, js):
         if not p.is_file():
             raise ModelFileError(f"model file {p} does not exist")
-    try:
-        meta = json.loads(read_text(js, "model description (JSON)"))
-    except CorruptFile as exc:
-        raise ModelFileError(str(exc)) from None
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"{js} is not valid JSON (truncated or corrupt): {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ModelFileError(f"{js} is not an ionocraft learned-dynamics description")
-    if meta.get("version") != VERSION:
-        raise ModelFileError(f"{js} has format version {meta.get('version')!r}; "
-                             f"this ionocraft reads version {VERSION}")
-    try:
-        blob = read_bytes(st, "safetensors file")
-    except CorruptFile as exc:
-        raise ModelFileError(str(exc)) from None
-    want = meta.get("tensors_sha256")
-    if want is not None and hashlib.sha256(blob).hexdigest() != want:
-        raise ModelFileError(f"{st} fails the checksum in {js.name}: the pair comes from "
-                             "two different saves, or the tensor file is damaged")
-    try:
-        tensors = load(blob)
-    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
-        raise ModelFileError(f"{st} is not a readable safetensors file: {exc}") from None
+    meta = _read_description(js)
+    tensors = _read_tensors(st, js, meta)
     try:
         spec = MLPSpec(**meta["spec"])
         r, e = int(meta["n_robots"]), int(meta["n_ensemble"])
         net = EnsembleMLP(spec, r * e, torch_seeded(0))  # shapes only: weights are loaded
-        expected = _tensor_dict(net)
-        missing = sorted(set(expected) - set(tensors))
-        unexpected = sorted(set(tensors) - set(expected))
-        if missing or unexpected:
-            raise ModelFileError(f"{st} does not match {js.name}: missing tensors {missing}, "
-                                 f"unexpected tensors {unexpected}")
-        for name, ref in expected.items():
-            got = tensors[name]
-            if tuple(got.shape) != tuple(ref.shape):
-                raise ModelFileError(f"{st}: tensor {name!r} has shape {tuple(got.shape)}, "
-                                     f"{js.name} implies {tuple(ref.shape)}")
-            if not torch.isfinite(got).all():
-                raise ModelFileError(f"{st}: tensor {name!r} holds non-finite values")
-        with torch.no_grad():
-            for k in range(len(net.weights)):
-                net.weights[k].copy_(tensors[f"weights.{k}"])
-                net.biases[k].copy_(tensors[f"biases.{k}"])
-            net.max_logvar.copy_(tensors["max_logvar"])
-            net.min_logvar.copy_(tensors["min_logvar"])
-        net.eval()
-        for param in net.parameters():
-            param.requires_grad_(False)
+        _check_tensors(st, js, _tensor_dict(net), tensors)
+        _load_weights(net, tensors)
         return LearnedDynamics(net, Normalizer.from_dict(meta["input_norm"]),
                                Normalizer.from_dict(meta["target_norm"]), meta["state_index"],
                                r, e, propagation=meta["propagation"],
@@ -161,3 +117,71 @@ def load_dynamics(path: str | Path, *, device: str = "cpu",
     except (KeyError, TypeError, ValueError, AttributeError, IndexError,
             RuntimeError) as exc:
         raise ModelFileError(f"{js} does not describe a valid model: {exc}") from None
+
+
+def _read_description(js: Path) -> dict[str, Any]:
+    """The JSON half of a pair: readable, an ionocraft learned-dynamics description, of the
+    version this ionocraft reads."""
+    try:
+        meta = json.loads(read_text(js, "model description (JSON)"))
+    except CorruptFile as exc:
+        raise ModelFileError(str(exc)) from None
+    except json.JSONDecodeError as exc:
+        raise ModelFileError(f"{js} is not valid JSON (truncated or corrupt): {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ModelFileError(f"{js} is not an ionocraft learned-dynamics description")
+    if meta.get("version") != VERSION:
+        raise ModelFileError(f"{js} has format version {meta.get('version')!r}; "
+                             f"this ionocraft reads version {VERSION}")
+    return meta
+
+
+def _read_tensors(st: Path, js: Path, meta: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The safetensors half of a pair: readable, matching the description's checksum (when
+    it has one) and parseable."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    try:
+        blob = read_bytes(st, "safetensors file")
+    except CorruptFile as exc:
+        raise ModelFileError(str(exc)) from None
+    want = meta.get("tensors_sha256")
+    if want is not None and hashlib.sha256(blob).hexdigest() != want:
+        raise ModelFileError(f"{st} fails the checksum in {js.name}: the pair comes from "
+                             "two different saves, or the tensor file is damaged")
+    try:
+        return load(blob)
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise ModelFileError(f"{st} is not a readable safetensors file: {exc}") from None
+
+
+def _check_tensors(st: Path, js: Path, expected: dict[str, torch.Tensor],
+                   tensors: dict[str, torch.Tensor]) -> None:
+    """The file holds exactly the tensors the description implies, of their shapes, all
+    finite."""
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    if missing or unexpected:
+        raise ModelFileError(f"{st} does not match {js.name}: missing tensors {missing}, "
+                             f"unexpected tensors {unexpected}")
+    for name, ref in expected.items():
+        got = tensors[name]
+        if tuple(got.shape) != tuple(ref.shape):
+            raise ModelFileError(f"{st}: tensor {name!r} has shape {tuple(got.shape)}, "
+                                 f"{js.name} implies {tuple(ref.shape)}")
+        if not torch.isfinite(got).all():
+            raise ModelFileError(f"{st}: tensor {name!r} holds non-finite values")
+
+
+def _load_weights(net: EnsembleMLP, tensors: dict[str, torch.Tensor]) -> None:
+    """Copy the checked tensors into ``net`` and freeze it for inference."""
+    with torch.no_grad():
+        for k in range(len(net.weights)):
+            net.weights[k].copy_(tensors[f"weights.{k}"])
+            net.biases[k].copy_(tensors[f"biases.{k}"])
+        net.max_logvar.copy_(tensors["max_logvar"])
+        net.min_logvar.copy_(tensors["min_logvar"])
+    net.eval()
+    for param in net.parameters():
+        param.requires_grad_(False)
