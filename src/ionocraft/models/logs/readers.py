@@ -102,6 +102,28 @@ def _read_csv(path: Path) -> FlightLog:
 
 
 def _read_npz(path: Path) -> FlightLog:
+    states, actions, dt_arr, units, t = _npz_arrays(path)
+    actions, dt = _check_npz_shapes(path, states, actions, dt_arr, units)
+    names = [*STATE_NAMES, *ACTION_NAMES]
+    expected = [*STATE_UNITS, *[ACTION_UNIT] * N_ACTIONS]
+    f = np.array([_factor(path, f"units[{i}] ({names[i]})", u, e)
+                  for i, (u, e) in enumerate(zip(units, expected, strict=True))])
+    states = states * f[:N_STATES]
+    actions = actions * f[N_STATES:]
+    t = _npz_time(path, t, states.shape[0], dt)
+    _check_values(path, states, actions, names, "sample")
+    states = _unwrap_yaw(states)
+    _check_plausible(path, states, actions, dt, names, list(f == 1.0), "sample")
+    return FlightLog(states, actions, dt, t, path)
+
+
+_NpzArrays = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], list[str],
+                   NDArray[np.float64] | None]
+
+
+def _npz_arrays(path: Path) -> _NpzArrays:
+    """The archive's states, actions, dt_s, units and (optional) t_s, as read: real arrays
+    (units as strings), shapes not yet checked."""
     import zipfile
 
     unreadable = (OSError, ValueError, EOFError, zipfile.BadZipFile)  # truncated, garbled
@@ -136,6 +158,14 @@ def _read_npz(path: Path) -> FlightLog:
         except unreadable as exc:
             raise _err(path, f"units: cannot be read ({exc})") from None
         t = real("t_s") if "t_s" in z.files else None
+    return states, actions, dt_arr, units, t
+
+
+def _check_npz_shapes(path: Path, states: NDArray[np.float64], actions: NDArray[np.float64],
+                      dt_arr: NDArray[np.float64],
+                      units: list[str]) -> tuple[NDArray[np.float64], float]:
+    """States (T + 1, 12), actions (T, 4) (a final row of forces dropped), one positive dt_s
+    and 16 units; returns the actions and dt (s)."""
     if states.ndim != 2 or states.shape[1] != N_STATES:
         raise _err(path, f"states: expected shape (T + 1, {N_STATES}), got {states.shape}")
     if actions.ndim != 2 or actions.shape[1] != N_ACTIONS:
@@ -151,24 +181,21 @@ def _read_npz(path: Path) -> FlightLog:
     if len(units) != N_STATES + N_ACTIONS:
         raise _err(path, f"units: expected {N_STATES + N_ACTIONS} strings (12 states, then 4 "
                          f"forces), got {len(units)}")
-    names = [*STATE_NAMES, *ACTION_NAMES]
-    expected = [*STATE_UNITS, *[ACTION_UNIT] * N_ACTIONS]
-    f = np.array([_factor(path, f"units[{i}] ({names[i]})", u, e)
-                  for i, (u, e) in enumerate(zip(units, expected, strict=True))])
-    states = states * f[:N_STATES]
-    actions = actions * f[N_STATES:]
+    return actions, dt
+
+
+def _npz_time(path: Path, t: NDArray[np.float64] | None, n: int,
+              dt: float) -> NDArray[np.float64]:
+    """The ``n`` sample times (s): ``t_s`` when given (one per state, spaced ``dt``), else
+    ``k dt``."""
     if t is None:
-        t = np.arange(states.shape[0]) * dt
-    elif t.shape != (states.shape[0],):
-        raise _err(path, f"t_s: expected shape ({states.shape[0]},), got {t.shape}")
-    else:
-        dt_t = _check_time(path, t)
-        if abs(dt_t - dt) > DT_TOLERANCE * dt:
-            raise _err(path, f"dt_s = {dt:g} s but t_s is spaced {dt_t:g} s")
-    _check_values(path, states, actions, names, "sample")
-    states = _unwrap_yaw(states)
-    _check_plausible(path, states, actions, dt, names, list(f == 1.0), "sample")
-    return FlightLog(states, actions, dt, t, path)
+        return np.asarray(np.arange(n) * dt, dtype=np.float64)
+    if t.shape != (n,):
+        raise _err(path, f"t_s: expected shape ({n},), got {t.shape}")
+    dt_t = _check_time(path, t)
+    if abs(dt_t - dt) > DT_TOLERANCE * dt:
+        raise _err(path, f"dt_s = {dt:g} s but t_s is spaced {dt_t:g} s")
+    return t
 
 
 def read_flight_log(path: str | Path) -> FlightLog:
