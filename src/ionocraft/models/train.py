@@ -139,15 +139,7 @@ def _fit(net: EnsembleMLP, inputs: Sequence[NDArray[np.float64]],
     x_all = _pad(inputs, net.spec.in_dim)
     y_all = _pad(targets, net.spec.out_dim)
     sizes = [len(a) for a in inputs]
-    # rows[m]: which rows of its dataset member m trains on (bootstrap or identity)
-    rows: list[torch.Tensor] = []
-    for d in range(n_sets):
-        for _ in range(e):
-            n = sizes[d]
-            if e > 1 and config.bootstrap and n > 0:
-                rows.append(torch.randint(n, (n,), generator=generators[d]))
-            else:
-                rows.append(torch.arange(n))
+    rows = _member_rows(sizes, e, config.bootstrap, generators)
     m_total = n_sets * e
     dataset_of = torch.arange(n_sets).repeat_interleave(e)
     bs = config.batch_size
@@ -179,12 +171,7 @@ def _fit(net: EnsembleMLP, inputs: Sequence[NDArray[np.float64]],
 
     for epoch in range(config.epochs):
         opt.lr = config.lr_at(epoch)
-        order = torch.full((m_total, steps_per_epoch * bs), -1, dtype=torch.long)
-        for m in range(m_total):
-            n = len(rows[m])
-            if n:
-                order[m, :n] = rows[m][torch.randperm(n, generator=generators[m // e])]
-        order = order.reshape(m_total, steps_per_epoch, bs)
+        order = _epoch_order(rows, steps_per_epoch, bs, generators, e)
         sums = torch.zeros(m_total, dtype=torch.float64)
         counts = torch.zeros(m_total, dtype=torch.float64)
         if buffers is not None:  # the epoch's minibatches, step-major: (S, M, B, ...)
@@ -221,6 +208,34 @@ def _fit(net: EnsembleMLP, inputs: Sequence[NDArray[np.float64]],
         with np.errstate(invalid="ignore", divide="ignore"):
             history[epoch] = (sums / counts).numpy()
     return FitResult(history, n_steps, [len(r) for r in rows])
+
+
+def _member_rows(sizes: Sequence[int], e: int, bootstrap: bool,
+                 generators: Sequence[torch.Generator]) -> list[torch.Tensor]:
+    """rows[m]: which rows of its dataset member m trains on -- a resample with replacement
+    of the dataset's n_d rows (``bootstrap`` with E > 1, from the dataset's generator), else
+    all of them in order. Members are dataset-major, E per dataset."""
+    rows: list[torch.Tensor] = []
+    for d, n in enumerate(sizes):
+        for _ in range(e):
+            if e > 1 and bootstrap and n > 0:
+                rows.append(torch.randint(n, (n,), generator=generators[d]))
+            else:
+                rows.append(torch.arange(n))
+    return rows
+
+
+def _epoch_order(rows: Sequence[torch.Tensor], steps: int, bs: int,
+                 generators: Sequence[torch.Generator], e: int) -> torch.Tensor:
+    """One epoch's minibatch rows, (M, steps, bs): each member's rows shuffled by its
+    dataset's generator, padded with -1 past the member's n rows."""
+    m_total = len(rows)
+    order = torch.full((m_total, steps * bs), -1, dtype=torch.long)
+    for m in range(m_total):
+        n = len(rows[m])
+        if n:
+            order[m, :n] = rows[m][torch.randperm(n, generator=generators[m // e])]
+    return order.reshape(m_total, steps, bs)
 
 
 _generator = as_torch_generator
