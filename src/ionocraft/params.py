@@ -133,6 +133,12 @@ class IonocraftParams:
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
+        self._check_inertia()
+        self._check_ranges()
+        self._check_steps_and_limits()
+
+    def _check_inertia(self) -> None:
+        """I_B is a symmetric positive-definite 3 x 3 matrix (kg m^2)."""
         inertia = np.asarray(self.inertia_kg_m2, dtype=float)
         if inertia.shape != (3, 3):
             raise ValueError(f"inertia_kg_m2 must be 3x3, got shape {inertia.shape}")
@@ -140,6 +146,11 @@ class IonocraftParams:
             raise ValueError("inertia_kg_m2 must be symmetric")
         if np.any(np.linalg.eigvalsh(inertia) <= 0):
             raise ValueError("inertia_kg_m2 must be positive definite")
+
+    def _check_ranges(self) -> None:
+        """Each field in its own range: mass, lengths, mobility, current, time steps and the
+        attitude limit positive and finite; four positive beta; a known integrator; noise and
+        initial conditions finite and >= 0; the spreads in [0, 1)."""
         for key in ("mass_kg", "arm_m", "gap_m", "ion_mobility_m2_V_s", "max_current_A",
                     "dynamics_dt_s", "control_dt_s", "max_attitude_rad"):
             value = getattr(self, key)
@@ -159,6 +170,11 @@ class IonocraftParams:
             raise ValueError(f"inertia_variation must be in [0, 1), got {self.inertia_variation}")
         if not 0 <= self.beta_spread < 1:
             raise ValueError(f"beta_spread must be in [0, 1), got {self.beta_spread}")
+
+    def _check_steps_and_limits(self) -> None:
+        """Fields against each other: max voltage above corona onset, the control step a
+        whole multiple of the dynamics step, at least one step, the planner's force range
+        within [0, max_force_N]."""
         if self.max_voltage_V <= self.corona_onset_V:
             raise ValueError("max_voltage_V must exceed corona_onset_V")
         ratio = self.control_dt_s / self.dynamics_dt_s
