@@ -199,7 +199,7 @@ class MBRLConfig:
     memory is :meth:`check_runnable`'s estimate."""
 
     def __post_init__(self) -> None:
-        from ionocraft.runtime.config import ConfigError, check_fields, check_number
+        from ionocraft.runtime.config import ConfigError, check_fields
 
         if not isinstance(self.profile, str):
             raise ConfigError(f"profile: expected a string, got {self.profile!r}")
@@ -214,6 +214,15 @@ class MBRLConfig:
         check_fields(self)
         check_fields(self.model, "model")
         check_fields(self.train, "train")
+        self._check_run()
+        self._check_model_and_training()
+        self._check_planner()
+
+    def _check_run(self) -> None:
+        """The run's own settings: condition, preset, reward, sizes, seed, noise, the re-fly
+        rule (its default set here: 5 deg on ``paper``, off elsewhere), dtype and device."""
+        from ionocraft.runtime.config import ConfigError, check_number
+
         lim = self.LIMITS
         if self.condition not in CONDITIONS:
             raise ConfigError(f"condition: unknown condition {self.condition!r}; choose from "
@@ -244,7 +253,12 @@ class MBRLConfig:
                 dev == "cuda" and sep and index.isascii() and index.isdigit())):
             raise ConfigError(f"device: must be 'cpu', 'cuda' or 'cuda:N', got "
                               f"{self.device!r}")
-        m, t = self.model, self.train
+
+    def _check_model_and_training(self) -> None:
+        """The network's sizes and log-variance bounds, and the training settings."""
+        from ionocraft.runtime.config import check_number
+
+        lim, m, t = self.LIMITS, self.model, self.train
         for key in ("hidden", "layers", "ensemble"):
             check_number(f"model.{key}", getattr(m, key), 1, lim[f"model.{key}"], integer=True)
         for key in ("init_max_logvar", "init_min_logvar"):
@@ -263,7 +277,6 @@ class MBRLConfig:
         check_number("train.holdout", t.holdout, 0, 1, hi_open=True)
         for i, b in enumerate(t.betas):
             check_number(f"train.betas[{i}]", b, 0, 1, hi_open=True)
-        self._check_planner()
 
     def _check_planner(self) -> None:
         """The planner's own range checks, run now on a stand-in model (so a bad option

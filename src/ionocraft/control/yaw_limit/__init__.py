@@ -11,7 +11,8 @@ the method and the results are in ``docs/yaw_limit.md``. The package:
   the differentiable float64 rollout;
 * :mod:`~ionocraft.control.yaw_limit.shooting`: the periodic-orbit optimiser (SLSQP, multiple
   shooting, Newton polish);
-* :mod:`~ionocraft.control.yaw_limit.search`: period search, start-up, :func:`yaw_limit`;
+* :mod:`~ionocraft.control.yaw_limit.search`: the period search and :func:`yaw_limit`;
+* :mod:`~ionocraft.control.yaw_limit.startup`: the start-up from rest onto the orbit;
 * :mod:`~ionocraft.control.yaw_limit.verify`: the verification and robustness flights
   (through :func:`ionocraft.rollout.rollout`, one noise stream per flight).
 """

@@ -5,9 +5,7 @@ and the front end :func:`yaw_limit` that verifies the result in ``BatchSimulator
    (:func:`~ionocraft.control.yaw_limit.theory.small_angle_optimum`), extended while the best
    is at an edge of the searched set, refined once; restarts at the best period.
 2. Per period the orbit optimiser of :mod:`~ionocraft.control.yaw_limit.shooting`.
-3. Start-up from rest onto the orbit, S = max(4, ceil(fraction P)) steps, entering at the
-   phase whose small-angle steering is cheapest: SLSQP (multiple shooting, maximising the yaw
-   gained on the way) inside the window, then Gauss-Newton on the terminal defects (~1e-13).
+3. Start-up from rest onto the orbit (:mod:`~ionocraft.control.yaw_limit.startup`).
 4. Verification (:mod:`~ionocraft.control.yaw_limit.verify`): the start-up, then the period
    repeated, flown for T = ``horizon_s``; yaw_rate_deg_s = |psi_end - psi_0| / T (deg/s).
 
@@ -22,20 +20,13 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, cast
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ionocraft.control.periodic import PeriodicPattern
 from ionocraft.control.yaw_limit.shooting import (
-    SEGMENT_STEPS,
-    WINDOW_MARGIN,
-    _budget_project,
-    _Problem,
     _Setup,
-    _Shooting,
-    _slsqp,
     _solve_orbit,
-    _values,
 )
+from ionocraft.control.yaw_limit.startup import start_up
 from ionocraft.control.yaw_limit.theory import (
     COLLECTIVES,
     ENFORCE_MODES,
@@ -44,104 +35,11 @@ from ionocraft.control.yaw_limit.theory import (
     predicted_rate,
     small_angle_optimum,
 )
-from ionocraft.control.yaw_limit.torch_rollout import forces_from_differentials
 from ionocraft.control.yaw_limit.verify import fly_schedule, loop_stats, robustness
 from ionocraft.params import PHI, PSI, THETA, IonocraftParams, get_preset
 from ionocraft.records import YawLimitRow
 
 DEFAULT_WINDOWS_DEG = (10.0, 20.0, 30.0, 45.0)
-
-
-def _steering_warm(st: _Setup, steps: int, target: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Minimum-norm small-angle steering from rest to target (theta, phi, omega_x, omega_y)."""
-    h, a = st.params.control_dt_s, st.act
-    g = np.zeros((4, 2 * steps))
-    for i in range(steps):
-        wpos = h * h * (steps - i - 0.5)
-        g[0, 2 * i:2 * i + 2] = 0.5 * a.alpha_y * wpos * np.array([1.0, -1.0])
-        g[1, 2 * i:2 * i + 2] = 0.5 * a.alpha_x * wpos
-        g[2, 2 * i:2 * i + 2] = 0.5 * a.alpha_x * h
-        g[3, 2 * i:2 * i + 2] = 0.5 * a.alpha_y * h * np.array([1.0, -1.0])
-    return np.asarray(np.linalg.lstsq(g, target, rcond=None)[0], dtype=np.float64)
-
-
-def _gauss_newton(prob: _Problem, z: NDArray[np.float64], rows: slice, st: _Setup,
-                  iters: int = 8) -> tuple[NDArray[np.float64], float]:
-    """Min-norm Gauss-Newton on the unsaturated variables (all of z are differentials u) to
-    zero outputs[rows], keeping an active hover budget."""
-    best = float(np.abs(prob.values(z)[rows]).max())
-    n_steps = len(z) // 2
-    for _ in range(iters):
-        if best < 1e-13:
-            break
-        v = prob.values(z)[rows]
-        j = prob.jac(z)[rows]
-        free = np.abs(z) < 1 - 1e-12
-        a_rows, rhs = [j[:, free]], [-v]
-        if (st.collective == "hover" and st.act.gamma < 1
-                and np.abs(z).sum() >= 2 * st.act.gamma * n_steps * (1 - 1e-9)):
-            a_rows.append(np.sign(z[free])[None])
-            rhs.append(np.zeros(1))
-        step = np.linalg.lstsq(np.vstack(a_rows), np.concatenate(rhs), rcond=None)[0]
-        delta = np.zeros_like(z)
-        delta[free] = step
-        t = 1.0
-        for _ in range(10):
-            trial = _budget_project((z + t * delta).reshape(-1, 2), st).reshape(-1)
-            rt = float(np.abs(prob.values(trial)[rows]).max())
-            if rt < best:
-                z, best = trial, rt
-                break
-            t *= 0.5
-        else:
-            break
-    return z, best
-
-
-def _solve_startup(st: _Setup, orbit: dict[str, Any], steps: int, maxiter: int,
-                   tries: int = 3) -> dict[str, Any]:
-    """Start-up from rest onto the orbit, entering at the phase whose small-angle steering is
-    cheapest (up to ``tries`` phases): SLSQP (multiple shooting, maximising the yaw gained on
-    the way), then single-shooting Gauss-Newton to ~1e-13."""
-    import torch
-
-    ctrl = orbit["flight"]["ctrl"]
-    p = ctrl.shape[0] - 1
-    targets = ctrl[:p][:, [THETA, PHI, 9, 10]]
-    warm = [_steering_warm(st, steps, t) for t in targets]
-    cost = [float(np.abs(w).max()) for w in warm]
-    order = np.argsort(cost, kind="stable")[:tries]
-    best: dict[str, Any] | None = None
-    budget = (2.0 * st.act.gamma * steps if st.collective == "hover" and st.act.gamma < 1
-              else None)
-    ref = max(abs(orbit["rate_rad_s"]), 1e-6) * steps * st.params.control_dt_s
-    for j in order:
-        ms = _Shooting(st, steps, min(steps, SEGMENT_STEPS), False, targets[j])
-        u0 = _budget_project(np.clip(warm[j], -1, 1).reshape(steps, 2), st)
-        prob = _Problem(ms.fn, ms.n_rows)
-        z = _slsqp(prob, ms.initial(u0, None), ms.n_var, 2 * steps, ref, ms.eq, ms.ineq,
-                   ms.bounds(), budget, maxiter)
-        single = _Shooting(st, steps, steps, False, targets[j])
-        eq = single.eq
-        tprob = _Problem(lambda zb, f=single.fn, e=eq: f(zb)[e], 4)  # terminal rows only
-        u = _budget_project(z[:2 * steps].reshape(steps, 2), st).reshape(-1)
-        u, res = _gauss_newton(tprob, u, slice(0, 4), st)
-        v = _values(single.fn, u)
-        in_window = bool(v[single.ineq].max() <= 1.0 / (1.0 - WINDOW_MARGIN))  # true L
-        rec = {"phase": int(j), "u": u.reshape(steps, 2), "residual": res,
-               "in_window": in_window, "steps": steps, "psi_rad": float(v[0])}
-        key = (not in_window, res > 1e-9, res)
-        if best is None or key < best["_key"]:
-            best = {**rec, "_key": key}
-        if in_window and res < 1e-11:
-            break
-    assert best is not None
-    best.pop("_key")
-    ut = torch.tensor(best["u"][None])
-    with torch.no_grad():
-        best["forces"] = forces_from_differentials(
-            ut, torch.ones(ut.shape[:2], dtype=torch.float64), st.collective, st.act).numpy()[0]
-    return best
 
 
 @dataclass
@@ -270,6 +168,108 @@ def candidate_periods(params: IonocraftParams, act: Actuation, window_rad: float
     return sorted(picks), cache
 
 
+def _checked_setup(preset: str | IonocraftParams, window_deg: float, collective: str,
+                   enforce: str, force_range: str | tuple[float, float], authority: float,
+                   starts: int, maxiter: int, n_periods: int, noise_flights: int,
+                   horizon_s: float) -> tuple[IonocraftParams, Actuation, Actuation, int]:
+    """:func:`yaw_limit`'s arguments checked: (params, the full actuation, the pattern's
+    actuation at ``authority``, control steps of the verified flight)."""
+    _check_inputs(window_deg, collective, enforce)
+    params = get_preset(preset)
+    full = actuation_for(params, force_range)
+    if not 0.0 < authority <= 1.0:
+        raise ValueError(f"authority must be in (0, 1], got {authority}")
+    act = full if authority == 1.0 else actuation_for(
+        params, (full.lo, full.lo + authority * full.span))
+    if starts < 1 or maxiter < 1 or n_periods < 1:
+        raise ValueError("starts, maxiter and n_periods must be >= 1")
+    if isinstance(noise_flights, bool) or not isinstance(noise_flights, int | np.integer) or (
+            noise_flights < 0):
+        raise ValueError(f"noise_flights must be an integer >= 0, got {noise_flights!r}")
+    n_steps = horizon_s / params.control_dt_s
+    if not (horizon_s > 0 and abs(n_steps - round(n_steps)) < 1e-9):
+        raise ValueError(f"horizon_s must be a positive multiple of {params.control_dt_s} s")
+    return params, full, act, int(round(n_steps))
+
+
+class _PeriodSearch:
+    """The period search of :func:`yaw_limit`: the orbit of each period tried, from its
+    small-angle warm start; extended while the best period is at the edge of the set, refined
+    once halfway to its better neighbour, then restarted (perturbed) at the best period. One
+    generator, drawn in that order, seeds the perturbed starts."""
+
+    def __init__(self, st: _Setup, periods: list[int] | None, n_periods: int, maxiter: int,
+                 seed: int) -> None:
+        self.st, self.maxiter, self.seed = st, maxiter, seed
+        self.auto = periods is None
+        self.warm: dict[int, dict[str, Any]]
+        if periods is not None:
+            periods = sorted({int(p) for p in periods})
+            if not periods or any(p < 2 or p % 2 for p in periods):
+                raise ValueError(f"periods must be even numbers >= 2, got {periods}")
+            self.warm = {}
+        else:
+            periods, self.warm = candidate_periods(st.params, st.act, st.window, st.collective,
+                                                   st.enforce, n_periods, seed)
+        self.periods = periods
+        self.gamma = st.act.gamma if st.collective == "hover" else math.inf
+        self.q = st.params.substeps if st.enforce == "substep" else 1
+        self.rng = np.random.default_rng(seed)
+        self.orbits: dict[int, dict[str, Any]] = {}
+
+    def run(self, pp: int, perturb: float = 0.0) -> None:
+        """Solve the orbit of period ``pp`` (kept if better than the one there)."""
+        st, orbits = self.st, self.orbits
+        if pp not in self.warm:
+            self.warm[pp] = small_angle_optimum(pp, st.params.control_dt_s, st.act.alpha_x,
+                                                st.act.alpha_y, st.window, self.gamma,
+                                                _samples_for(self.q, pp), 1, self.seed)
+        r = _solve_orbit(st, self.warm[pp], self.maxiter, perturb, self.rng)
+        r["starts"] = orbits[pp]["starts"] + 1 if pp in orbits else 1
+        if pp not in orbits or (r["ok"], r["rate_rad_s"]) > (orbits[pp]["ok"],
+                                                            orbits[pp]["rate_rad_s"]):
+            orbits[pp] = r
+        else:
+            orbits[pp]["starts"] = r["starts"]
+
+    def best_period(self) -> int:
+        orbits = self.orbits
+        good = [pp for pp in orbits if orbits[pp]["ok"]] or list(orbits)
+        return max(good, key=lambda k: orbits[k]["rate_rad_s"])
+
+    def run_all(self, extend: int, starts: int) -> None:
+        orbits = self.orbits
+        for pp in self.periods:
+            self.run(pp)
+        for _ in range(extend if self.auto else 0):
+            good = [pp for pp in orbits if orbits[pp]["ok"]]
+            if not good:
+                break
+            bp = max(good, key=lambda k: orbits[k]["rate_rad_s"])
+            have = sorted(orbits)
+            step = max(2, 2 * int(round(0.1 * bp / 2)))
+            if bp == have[-1]:
+                self.run(bp + step)
+            elif bp == have[0] and bp - step >= 2:
+                self.run(bp - step)
+            else:
+                break
+        if self.auto:  # one refinement: halfway to the better neighbour of the best period
+            bp, have = self.best_period(), sorted(orbits)
+            i = have.index(bp)
+            nbrs = [have[j] for j in (i - 1, i + 1) if 0 <= j < len(have)]
+            if nbrs:
+                nb = max(nbrs, key=lambda k: orbits[k]["rate_rad_s"] if orbits[k]["ok"]
+                         else -1e300)
+                mid = 2 * int(round((bp + nb) / 4))
+                if mid not in orbits:
+                    self.run(mid)
+        # restarts (perturbed small-angle optima) where it matters: at the best period
+        bp = self.best_period()
+        for _ in range(starts - 1):
+            self.run(bp, 0.3)
+
+
 def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
               collective: str = "free", *, enforce: str = "substep",
               periods: list[int] | None = None, n_periods: int = 3, starts: int = 2,
@@ -305,83 +305,15 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
             ``physical``).
     """
     t_start = time.perf_counter()
-    _check_inputs(window_deg, collective, enforce)
-    params = get_preset(preset)
-    full = actuation_for(params, force_range)
-    if not 0.0 < authority <= 1.0:
-        raise ValueError(f"authority must be in (0, 1], got {authority}")
-    act = full if authority == 1.0 else actuation_for(
-        params, (full.lo, full.lo + authority * full.span))
-    if starts < 1 or maxiter < 1 or n_periods < 1:
-        raise ValueError("starts, maxiter and n_periods must be >= 1")
-    if isinstance(noise_flights, bool) or not isinstance(noise_flights, int | np.integer) or (
-            noise_flights < 0):
-        raise ValueError(f"noise_flights must be an integer >= 0, got {noise_flights!r}")
-    n_steps = horizon_s / params.control_dt_s
-    if not (horizon_s > 0 and abs(n_steps - round(n_steps)) < 1e-9):
-        raise ValueError(f"horizon_s must be a positive multiple of {params.control_dt_s} s")
-    n_steps = int(round(n_steps))
+    params, full, act, n_steps = _checked_setup(preset, window_deg, collective, enforce,
+                                                force_range, authority, starts, maxiter,
+                                                n_periods, noise_flights, horizon_s)
     big_l = math.radians(window_deg)
     st = _Setup(params, act, big_l, collective, enforce)
     notes: list[str] = []
-    auto = periods is None
-    if periods is not None:
-        periods = sorted({int(p) for p in periods})
-        if not periods or any(p < 2 or p % 2 for p in periods):
-            raise ValueError(f"periods must be even numbers >= 2, got {periods}")
-        warm: dict[int, dict[str, Any]] = {}
-    else:
-        periods, warm = candidate_periods(params, act, big_l, collective, enforce, n_periods,
-                                          seed)
-    gamma = act.gamma if collective == "hover" else math.inf
-    q = params.substeps if enforce == "substep" else 1
-    rng = np.random.default_rng(seed)
-    orbits: dict[int, dict[str, Any]] = {}
-
-    def run(pp: int, perturb: float = 0.0) -> None:
-        if pp not in warm:
-            warm[pp] = small_angle_optimum(pp, params.control_dt_s, act.alpha_x, act.alpha_y,
-                                           big_l, gamma, _samples_for(q, pp), 1, seed)
-        r = _solve_orbit(st, warm[pp], maxiter, perturb, rng)
-        r["starts"] = orbits[pp]["starts"] + 1 if pp in orbits else 1
-        if pp not in orbits or (r["ok"], r["rate_rad_s"]) > (orbits[pp]["ok"],
-                                                            orbits[pp]["rate_rad_s"]):
-            orbits[pp] = r
-        else:
-            orbits[pp]["starts"] = r["starts"]
-
-    for pp in periods:
-        run(pp)
-    for _ in range(extend if auto else 0):
-        good = [pp for pp in orbits if orbits[pp]["ok"]]
-        if not good:
-            break
-        bp = max(good, key=lambda k: orbits[k]["rate_rad_s"])
-        have = sorted(orbits)
-        step = max(2, 2 * int(round(0.1 * bp / 2)))
-        if bp == have[-1]:
-            run(bp + step)
-        elif bp == have[0] and bp - step >= 2:
-            run(bp - step)
-        else:
-            break
-    def best_period() -> int:
-        good = [pp for pp in orbits if orbits[pp]["ok"]] or list(orbits)
-        return max(good, key=lambda k: orbits[k]["rate_rad_s"])
-
-    if auto:  # one refinement: halfway to the better neighbour of the best period
-        bp, have = best_period(), sorted(orbits)
-        i = have.index(bp)
-        nbrs = [have[j] for j in (i - 1, i + 1) if 0 <= j < len(have)]
-        if nbrs:
-            nb = max(nbrs, key=lambda k: orbits[k]["rate_rad_s"] if orbits[k]["ok"] else -1e300)
-            mid = 2 * int(round((bp + nb) / 4))
-            if mid not in orbits:
-                run(mid)
-    # restarts (perturbed small-angle optima) where it matters: at the best period
-    bp = best_period()
-    for _ in range(starts - 1):
-        run(bp, 0.3)
+    search = _PeriodSearch(st, periods, n_periods, maxiter, seed)
+    search.run_all(extend, starts)
+    orbits, warm = search.orbits, search.warm
     good_orbits = [o for o in orbits.values() if o["ok"]]
     if not good_orbits:
         notes.append("no orbit met periodicity and the window; the best is reported")
@@ -391,15 +323,7 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
     edge = len(searched) > 1 and p in (searched[0], searched[-1])
     if edge:
         notes.append(f"best period {p} is at the edge of the searched set {searched}")
-    s_steps = max(4, math.ceil(startup_fraction * p))
-    su = _solve_startup(st, orbit, s_steps, maxiter)
-    if su["residual"] > 1e-9 or not su["in_window"]:
-        su2 = _solve_startup(st, orbit, 2 * s_steps, maxiter)
-        if (su2["in_window"], -su2["residual"]) > (su["in_window"], -su["residual"]):
-            su = su2
-    if su["residual"] > 1e-9 or not su["in_window"]:
-        notes.append(f"start-up not exact (residual {su['residual']:.1e}, in window: "
-                     f"{su['in_window']})")
+    su = start_up(st, orbit, max(4, math.ceil(startup_fraction * p)), maxiter, notes)
     period_forces = np.roll(orbit["flight"]["forces"], -su["phase"], axis=0)
     pattern = PeriodicPattern(su["forces"], period_forces, params.control_dt_s)
     schedule = pattern.schedule(n_steps)
