@@ -70,9 +70,9 @@ error."""
 
 
 # --------------------------------------------------------------------------- run tables
-class ReferenceRow(TypedDict, total=False):
-    """One robot's reference flight (references.csv, :func:`ionocraft.mbrl.run_reference`);
-    the required keys are the columns a reader checks (:data:`REFERENCE_COLUMNS`)."""
+class _FlightRecord(TypedDict, total=False):
+    """What every flight record of a run table starts with (trials.csv, references.csv); the
+    required keys are the columns a reader checks."""
 
     condition: Required[str]
     seed: Required[int]
@@ -90,31 +90,21 @@ class ReferenceRow(TypedDict, total=False):
     max_abs_phi_deg: float
     theta0_deg: float
     phi0_deg: float
+
+
+class ReferenceRow(_FlightRecord, total=False):
+    """One robot's reference flight (references.csv, :func:`ionocraft.mbrl.run_reference`);
+    the required keys are the columns a reader checks (:data:`REFERENCE_COLUMNS`)."""
+
     plan_ms: float
 
 
-class TrialRow(TypedDict, total=False):
+class TrialRow(_FlightRecord, total=False):
     """One robot's flight in one MBRL trial (trials.csv, :func:`ionocraft.mbrl.run_trial`);
     the required keys are the columns a reader checks (:data:`TRIAL_COLUMNS`). A planner's
     own columns (its :meth:`~ionocraft.mbrl.controllers.Controller.flight_record`) follow
     the listed ones."""
 
-    condition: Required[str]
-    seed: Required[int]
-    trial: Required[int]
-    robot: Required[int]
-    controller: Required[str]
-    reward: str
-    steps: Required[int]
-    flight_time_s: float
-    crashed: bool
-    psi_end_deg: float
-    yaw_rate_deg_s: float
-    published_metric_deg_s: float
-    max_abs_theta_deg: float
-    max_abs_phi_deg: float
-    theta0_deg: float
-    phi0_deg: float
     model_data_s: float
     data_s: float
     train_nll: float
