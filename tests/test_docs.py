@@ -136,3 +136,29 @@ def test_readme_environment_snippet_runs():
     exec(compile(block, "README.md", "exec"), namespace)
     assert namespace["obs"].shape == (12,)
     namespace["envs"].close()
+
+
+def test_bench_table_says_whether_each_target_is_met():
+    """The benchmark table (console and docs/performance.md) judges each figure that has a
+    target, from the numbers, and leaves the others blank."""
+    from ionocraft.commands.bench import COLUMNS, table_rows
+
+    res = {"planning": {"profile": "published", "random_shooting": [
+        {"robots": 1, "ms_per_step": 2.0, "gflops": 300.0, "fraction_of_gemm_peak": 0.8},
+        {"robots": 1, "ms_per_step": 9.0, "gflops": 70.0, "fraction_of_gemm_peak": 0.8},
+        {"robots": 25, "ms_per_step": 200.0, "gflops": 70.0, "fraction_of_gemm_peak": 0.4}]},
+        "gemm": {"paths": {}, "threads": 2, "peak_gflops": 100.0}}
+    rows = table_rows(res)
+    met = COLUMNS.index("met")
+    assert [r[met] for r in rows if r[0].startswith("MPC")] == ["yes", "no", "no"]
+    assert [r[met] for r in rows if "GEMM" in r[0]] == [""]
+
+
+def test_performance_page_names_machine_date_and_commit_of_each_unit():
+    gen = _generator("gen_performance.py")
+    text = gen["build"]()
+    units = sorted((DOCS / "results" / "bench").glob("*.json"))
+    assert units, "no committed benchmark unit"
+    assert text.count("Measured on: ") == len(units)
+    for line in (ln for ln in text.splitlines() if ln.startswith("Measured on: ")):
+        assert "commit `" in line and "unknown" not in line and "Conditions: " in line

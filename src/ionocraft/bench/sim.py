@@ -50,9 +50,9 @@ def bench_sim(presets: tuple[str, ...] = ("physical", "paper"),
         hover = np.full(4, params.hover_force_N)
 
         def env_step(env: IonocraftEnv = env, hover: np.ndarray = hover) -> None:
-            env.step(hover)
-            if env.sim is not None and env.sim.steps >= 900:
-                env.reset()
+            _, _, terminated, truncated, _ = env.step(hover)
+            if terminated or truncated or (env.sim is not None and env.sim.steps >= 900):
+                env.reset()  # a new episode where this one ended (noise can tip it over)
 
         env_rate = best_rate(env_step, 1.0, min_time_s)
         rows = []

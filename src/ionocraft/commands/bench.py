@@ -112,7 +112,7 @@ def collect(args: argparse.Namespace) -> dict[str, Any]:
     return res
 
 
-COLUMNS = ("what", "ours", "reference", "ratio / fraction", "target")
+COLUMNS = ("what", "ours", "reference", "ratio / fraction", "target", "met")
 """The columns of the benchmark table (the console's and ``docs/performance.md``'s)."""
 
 
@@ -124,11 +124,14 @@ def title(res: dict[str, Any]) -> str:
             f"{m['usable_cpus']} usable CPU(s)")
 
 
-_Row = tuple[str, str, str, str, str]  # one row of the benchmark table, in COLUMNS order
+_Row = tuple[str, str, str, str, str, str]  # one row of the benchmark table, in COLUMNS order
 
 
-def _row(what: str, ours: str, reference: str = "", ratio: str = "", target: str = "") -> _Row:
-    return (what, ours, reference, ratio, target)
+def _row(what: str, ours: str, reference: str = "", ratio: str = "", target: str = "",
+         met: bool | None = None) -> _Row:
+    """A row; ``met``: whether the figure meets its target (None: it has none)."""
+    return (what, ours, reference, ratio, target,
+            "" if met is None else ("yes" if met else "no"))
 
 
 def _sim_rows(sim: dict[str, Any]) -> list[_Row]:
@@ -138,17 +141,16 @@ def _sim_rows(sim: dict[str, Any]) -> list[_Row]:
 
     rows = []
     for name, r in sim["presets"].items():
+        one = ST["one_robot_substeps_per_s"]
         rows.append(_row(f"{name}: env.step, 1 robot", f"{r['env_substeps_per_s']:,.0f} substeps/s",
-                         "", "", f">= {ST['one_robot_substeps_per_s']:,}"))
+                         "", "", f">= {one:,}", r["env_substeps_per_s"] >= one))
         for row in r["batches"]:
+            goal = {1: one, 4096: ST["batch4096_robot_substeps_per_s"]}.get(row["batch"])
             rows.append(_row(f"{name}: kernel, batch {row['batch']}",
                              f"{row['robot_substeps_per_s']:,.0f} robot-substeps/s",
                              f"{row['reference_robot_substeps_per_s']:,.0f} (NumPy)",
-                             f"{row['ratio']:.1f}x",
-                             f">= {ST['batch4096_robot_substeps_per_s']:,}"
-                             if row["batch"] == 4096 else (
-                                 f">= {ST['one_robot_substeps_per_s']:,}" if row["batch"] == 1
-                                 else "")))
+                             f"{row['ratio']:.1f}x", "" if goal is None else f">= {goal:,}",
+                             None if goal is None else row["robot_substeps_per_s"] >= goal))
     return rows
 
 
@@ -177,7 +179,9 @@ def _planning_rows(planning: dict[str, Any]) -> list[_Row]:
                  f"{row['ms_per_step']:.2f} ms ({row['gflops']:.0f} GFLOP/s, "
                  f"{row.get('gemm_path', '?')})", "GEMM peak",
                  f"{row['fraction_of_gemm_peak']:.2f}",
-                 ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7")
+                 ">= 0.7, <= 2.5 ms" if row["robots"] == 1 else ">= 0.7",
+                 row["fraction_of_gemm_peak"] >= 0.7
+                 and (row["robots"] != 1 or row["ms_per_step"] <= 2.5))
             for row in planning["random_shooting"]]
 
 
@@ -187,7 +191,7 @@ def _mppi_rows(mp: dict[str, Any]) -> list[_Row]:
         return []
     return [_row("MPPI step N=500 H=5, 1 robot", f"{mp['ours_ms']:.2f} ms",
                  f"{mp['pytorch_mppi_ms']:.2f} ms (pytorch_mppi)", f"{mp['ratio']:.2f}x",
-                 ">= 1.5x")]
+                 ">= 1.5x", mp["ratio"] >= 1.5)]
 
 
 def _train_rows(train: dict[str, Any]) -> list[_Row]:
@@ -200,9 +204,10 @@ def _train_rows(train: dict[str, Any]) -> list[_Row]:
             same = "bit-identical" if row["bit_identical"] else "NOT bit-identical"
             ref = (f"{row['reference_samples_per_s']:,.0f} (autograd loop)",
                    f"{row['ratio']:.2f}x, {same}")
+        goal = row["models"] > 1 and "ratio" in row
         rows.append(_row(f"training, {row['profile']}, {row['models']} model(s)",
                          f"{row['samples_per_s']:,.0f} samples/s", *ref,
-                         ">= 3x" if row["models"] > 1 and "ratio" in row else ""))
+                         ">= 3x" if goal else "", row["ratio"] >= 3 if goal else None))
     return rows
 
 
@@ -211,9 +216,12 @@ def _e2e_rows(e: dict[str, Any]) -> list[_Row]:
     goal = e["targets"]
     return [_row("reproduce --quick", f"{e['quick_wall_s']:.0f} s",
                  f"peak {e['quick_peak_rss_gib']:.2f} GiB", "",
-                 f"<= {goal['quick_s']:.0f} s, <= {goal['peak_memory_gib']:g} GiB"),
+                 f"<= {goal['quick_s']:.0f} s, <= {goal['peak_memory_gib']:g} GiB",
+                 e["quick_wall_s"] <= goal["quick_s"]
+                 and e["quick_peak_rss_gib"] <= goal["peak_memory_gib"]),
             _row("full reproduction (upper bound)", f"{e['full_upper_bound_s'] / 60:.0f} min",
-                 "all flights full length", "", f"<= {goal['full_s'] / 60:.0f} min")]
+                 "all flights full length", "", f"<= {goal['full_s'] / 60:.0f} min",
+                 e["full_upper_bound_s"] <= goal["full_s"])]
 
 
 def _contention_rows(c: dict[str, Any]) -> list[_Row]:
@@ -221,7 +229,9 @@ def _contention_rows(c: dict[str, Any]) -> list[_Row]:
     return [_row(f"{row['figure']}, {row['policy']} threads, {n} busy",
                  f"{row[f'busy{n}_ms']:.1f} ms", f"{row['quiet_ms']:.1f} ms quiet",
                  f"{row[f'busy{n}_ratio']:.2f}x slower",
-                 f"<= {c['target_ratio']}x" if row["policy"] == "ionocraft" else "")
+                 f"<= {c['target_ratio']}x" if row["policy"] == "ionocraft" else "",
+                 row[f"busy{n}_ratio"] <= c["target_ratio"] if row["policy"] == "ionocraft"
+                 else None)
             for row in c["rows"] for n in c["busy"]]
 
 
@@ -231,10 +241,8 @@ def _robots_rows(r: dict[str, Any]) -> list[_Row]:
                  f"robot workers ({r['threads_per_worker']} thread(s) each)",
                  f"{r['workers_s']:.1f} s", f"{r['one_process_s']:.1f} s (one process, "
                  f"{r['threads']} thread(s))",
-                 f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}",
-                 ""),
-            _row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s", "",
-                 "", "")]
+                 f"{r['speedup']:.2f}x, flights {'identical' if r['identical'] else 'DIFFER'}"),
+            _row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s")]
 
 
 _SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], list[_Row]]], ...] = (
