@@ -223,6 +223,22 @@ def test_kinematic_angles_follow_the_predicted_rates(rng):
         ModelConfig(angles="quaternion")
 
 
+def test_predict_takes_one_state_per_robot_and_names_a_wrong_shape(rng):
+    """predict on (R', 12) / (R', 4) is the K = 1 case of (R', K, 12); a wrong shape is a
+    ValueError naming both shapes, not an unpacking error from inside."""
+    data = [linear_data(rng, n=60)[0]]
+    dyn, _ = train_dynamics(data, ModelConfig(hidden=8, layers=1), TrainConfig(epochs=1), [1])
+    x = torch.as_tensor(rng.uniform(-0.3, 0.3, size=(1, 12)))
+    u = torch.as_tensor(rng.uniform(0, 7.5e-4, size=(1, 4)))
+    one = dyn.predict(x, u)
+    assert one.shape == (1, 12)
+    torch.testing.assert_close(one, dyn.predict(x[:, None], u[:, None])[:, 0])
+    with pytest.raises(ValueError, match=r"predict takes states .*got states \(12,\)"):
+        dyn.predict(x[0], u[0])
+    with pytest.raises(ValueError, match=r"got states \(1, 12\) and actions \(1, 3\)"):
+        dyn.predict(x, u[:, :3])
+
+
 def test_single_member_propagation_modes_coincide(rng):
     data = [linear_data(rng, n=80)[0]]
     rets = []

@@ -360,14 +360,31 @@ class LearnedDynamics:
     @torch.inference_mode()
     def predict(self, states: torch.Tensor, actions: torch.Tensor,
                 index: torch.Tensor | None = None) -> torch.Tensor:
-        """One step: states (R', K, 12), actions (R', K, 4) -> next states (R', K, 12).
+        """One step: states (R', K, 12), actions (R', K, 4) -> next states (R', K, 12); or
+        one state per robot: (R', 12), (R', 4) -> (R', 12).
 
         Ensemble members are averaged (``mean`` propagation) regardless of the setting.
+        Other shapes are a ``ValueError`` that names them.
         """
+        states, actions = torch.as_tensor(states), torch.as_tensor(actions)
+        d, a = self.state_dim, self.action_dim
+        one = states.ndim == 2
+        if one:
+            states, actions = states[:, None], actions[:, None]
+        if (states.ndim != 3 or states.shape[-1] != d or actions.ndim != 3
+                or tuple(actions.shape) != (*states.shape[:2], a)):
+            given = (tuple(states.shape[:1]) + tuple(states.shape[2:])) if one else tuple(
+                states.shape)
+            act = (tuple(actions.shape[:1]) + tuple(actions.shape[2:])) if one else tuple(
+                actions.shape)
+            raise ValueError(f"predict takes states (R', K, {d}) and actions (R', K, {a}), or "
+                             f"(R', {d}) and (R', {a}) for one state per robot; got states "
+                             f"{given} and actions {act}")
         index = self._index(index, states.shape[0])
         x = states.to(self.device, self.state_dtype)[:, None]
         u = actions.to(self.device, self.state_dtype)[:, None]
-        return self._step(x, u, index)[:, 0]
+        out = self._step(x, u, index)[:, 0]
+        return out[:, 0] if one else out
 
     def _index(self, index: torch.Tensor | Sequence[int] | None, n: int) -> torch.Tensor:
         if index is None:
