@@ -230,6 +230,12 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, beyond: bool 
     check_units_fit([u for u in units if u.key not in stored], resources, executor, workers)
     known = {u.key for u in every}
     foreign = [k for k in store.keys() if k not in known]
+    if executor == "processes" and any(u.key not in stored for u in units):
+        # compile (or load) the simulator kernels here, once, before the workers start: each
+        # worker then loads them from the cache, and the compile notice prints once
+        from ionocraft.sim import warmup
+
+        warmup()
     ex = make_executor(executor, address, workers, resources)
     try:
         setup_logging(out)
