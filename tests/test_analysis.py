@@ -202,6 +202,19 @@ def test_analyze_cli_json():
     assert out["accessibility_rank_at_hover"] == 3
 
 
+def test_analyze_cli_prints_the_paper_checks_as_a_table(capsys):
+    """One row per printed expression of the paper, yes or NO, not a key=value line."""
+    from ionocraft.cli import main
+
+    assert main(["analyze", "--skip-full"]) == 0
+    out = capsys.readouterr().out
+    assert "matches the paper" in out and "=yes" not in out
+    rows = {line.split("\u2502")[1].strip(): line.split("\u2502")[2].strip()
+            for line in out.splitlines() if line.count("\u2502") == 3}
+    assert rows["bracket fg"] == "yes" and rows["f"] == "yes"
+    assert rows["h"].startswith("NO")  # the paper's misprint in h(x)[2]
+
+
 def test_attitude_phase_reads_quarter_period_and_in_phase_motion():
     from ionocraft.analysis.oscillation import attitude_phase
 

@@ -78,9 +78,13 @@ def run(args: argparse.Namespace) -> int:
     con.print(t)
     con.print(f"[f, g] at hover: {result['bracket_fg_at_hover']}   "
               f"(convention {result['bracket_convention']})")
-    checks = result["paper_checks"]
-    con.print("paper checks: " + ", ".join(f"{k}={'yes' if v else 'NO'}"
-                                           for k, v in checks.items()))
+    checks = Table(title="our derivation against the paper's printed expressions")
+    checks.add_column("expression")
+    checks.add_column("matches the paper")
+    for k, v in result["paper_checks"].items():
+        checks.add_row(k.removesuffix("_matches_paper").replace("_", " "),
+                       "yes" if v else "NO (see the misprints below)")
+    con.print(checks)
     for m in result["paper_misprints"]:
         con.print(f"  - misprint: {m}")
     con.print(f"Lie algebra rank at hover ({result['accessibility_system']}): "
