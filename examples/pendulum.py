@@ -4,7 +4,7 @@ Two uses, neither touching the ionocraft robot:
 
 1. ``--part planner``: MPC with your own dynamics function. The pendulum's one-step dynamics
    (Gymnasium's equations, written in torch) go into
-   :class:`ionocraft.planners.FunctionDynamics`; MPPI with a cost (``from_cost``) swings the
+   :class:`ionocraft.models.FunctionDynamics`; MPPI with a cost (``from_cost``) swings the
    pendulum up in the real env.
 2. ``--part mbrl``: the MBRL loop on a Gymnasium vector env: trial 0 random actions, then
    each sub-env's probabilistic model is trained on its data and CEM plans over it

@@ -41,8 +41,8 @@ Flights = Rollout
 
 
 def fly_robots(controller: Controller, params: IonocraftParams, robots: RobotBatch,
-        x0: NDArray[np.float64], noise_rngs: Sequence[np.random.Generator] | None,
-        max_steps: int, noise_std: float | None = None) -> Rollout:
+               x0: NDArray[np.float64], noise_rngs: Sequence[np.random.Generator] | None,
+               max_steps: int, noise_std: float | None = None) -> Rollout:
     """Fly R robots together (one batch, one kernel call per step) until each stops.
 
     Each robot's state noise comes from its own generator (``noise_rngs[r]``), so its flight

@@ -32,7 +32,7 @@ class SamplingPlanner:
     Args:
         model: a :class:`~ionocraft.planners.RolloutModel` for ``n_robots`` robots. Its
             ``state_dim`` and ``action_dim`` (D, A), where it has them, size the states and
-            actions (any system, e.g. :class:`~ionocraft.planners.FunctionDynamics`); without
+            actions (any system, e.g. :class:`~ionocraft.models.FunctionDynamics`); without
             them, the ionocraft's 12 and 4.
         reward: name in :data:`ionocraft.rewards.REWARDS` or ``r(x, u)`` on torch tensors (a
             cost to minimise: :func:`ionocraft.rewards.from_cost`).

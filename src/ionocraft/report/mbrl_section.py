@@ -16,7 +16,7 @@ import numpy as np
 
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_PEAK
 from ionocraft.paper import NAIVE_REWARD_CRASH_FRACTION as PAPER_NAIVE_CRASH
-from ionocraft.records import YAW_RATE, SummaryRow
+from ionocraft.records import YAW_RATE
 from ionocraft.report.document import Document, Figure, Paragraph, Table
 from ionocraft.report.sections import Section, with_prefix
 from ionocraft.runs import beyond_run_names, load_trial_flights, run_settings, write_csv
@@ -46,12 +46,6 @@ def _runs(res: dict[str, dict[str, Any]], name: str) -> list[str]:
 
 def _f(x: float) -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
-
-
-def _summary_rows(records: list[dict[str, Any]]) -> list[SummaryRow]:
-    from ionocraft.mbrl import summarize
-
-    return summarize(records)
 
 
 def _seed_groups(res: dict[str, dict[str, Any]], name: str) -> dict[str, dict[int, str]]:

@@ -190,6 +190,7 @@ class ProcessExecutor:
     def __init__(self, workers: int | None = None, threads: int | None = None,
                  resources: Resources | None = None) -> None:
         from ionocraft.runtime.resources import Resources
+        from ionocraft.runtime.threads import share
 
         if resources is None:
             resources = Resources.resolve(cuda=False)
@@ -198,8 +199,7 @@ class ProcessExecutor:
                         else max(1, budget // int(robot_workers)))
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self.threads = (int(threads) if threads is not None
-                        else max(1, budget // self.workers))
+        self.threads = int(threads) if threads is not None else share(self.workers, budget)
         if self.threads < 1:
             raise ValueError(f"threads per worker must be >= 1, got {threads}")
         self.timings: dict[str, UnitTiming] = {}
