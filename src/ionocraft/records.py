@@ -214,12 +214,9 @@ class YawLimitRow(TypedDict):
     period (:func:`ionocraft.experiments.units.yaw_limit_unit`)."""
 
 
-YAW_LIMIT_COLUMNS: tuple[str, ...] = tuple(YawLimitRow.__annotations__)
-"""The fields of a yaw-limit row, in order."""
-
 
 __all__ = ["CRASHED", "FLIGHT_COLUMNS", "FLIGHT_TIME", "MAX_PHI", "MAX_THETA", "PHI0", "PSI_END",
            "PUBLISHED", "REFERENCE_COLUMNS", "REFERENCE_ROW_COLUMNS", "STEPS", "SUMMARY_COLUMNS",
-           "THETA0", "TRIAL_COLUMNS", "TRIAL_ROW_COLUMNS", "YAW_LIMIT_COLUMNS", "YAW_RATE",
+           "THETA0", "TRIAL_COLUMNS", "TRIAL_ROW_COLUMNS", "YAW_RATE",
            "FlightMetric", "FlightRow", "Record", "ReferenceRow", "SummaryRow", "TrialRow",
            "YawLimitRow"]
