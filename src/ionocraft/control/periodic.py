@@ -28,6 +28,23 @@ from ionocraft.control.stabilised import torque_to_forces
 from ionocraft.params import OMEGA_X, OMEGA_Y, PHI, THETA, IonocraftParams
 
 
+def orbit_phase(x: NDArray[np.float64], loop: NDArray[np.float64], period_s: float) -> (
+    NDArray[np.int64]
+):
+    """Per state (n, 12), the step k of one period of a reference loop (P, 12) nearest to it:
+
+        k = argmin_k (theta - theta_k)^2 + (phi - phi_k)^2
+                     + ((omega_x - omega_x,k)^2 + (omega_y - omega_y,k)^2) / Omega^2
+
+    (rad^2), Omega = 2 pi / period_s (rad/s) weighing the rates like the angles of a round
+    loop. The phase of the loop that the state itself is at: a tracking law using it is a
+    feedback law of the state alone (no clock)."""
+    cols = [THETA, PHI, OMEGA_X, OMEGA_Y]
+    w = np.array([1.0, 1.0, (period_s / (2 * np.pi)) ** 2, (period_s / (2 * np.pi)) ** 2])
+    d = x[:, None, cols] - loop[None, :, cols]
+    return np.argmin(np.einsum("nkc,c->nk", d * d, w), axis=1).astype(np.int64)
+
+
 def attitude_pd(x: NDArray[np.float64], ref: NDArray[np.float64], wn: float,
                 zeta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The PD law above: commanded roll and pitch angular accelerations (rad/s^2), each (B,),

@@ -91,7 +91,7 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
-from ionocraft.control.periodic import attitude_pd
+from ionocraft.control.periodic import attitude_pd, orbit_phase
 from ionocraft.control.stabilised import SIGN_X, SIGN_Y, torque_to_forces
 from ionocraft.params import N_ACTIONS, N_STATES, OMEGA_X, OMEGA_Y, OMEGA_Z, PHI, THETA, get_preset
 from ionocraft.rewards import Reward
@@ -187,6 +187,10 @@ class PatternTracking:
         pattern: a :class:`~ionocraft.control.periodic.PeriodicPattern` to fly instead of
             the limit pattern of ``window_deg`` and ``authority`` (which takes an
             optimisation of about a minute, cached per process).
+        phase: ``"clock"`` (default) flies the reference in time, start-up first;
+            ``"state"`` flies, at each step, the period's step nearest the robot's state
+            (:func:`~ionocraft.control.periodic.orbit_phase`; no start-up): a law of the
+            state alone, which a student that sees no clock can learn from (distillation).
         collective, preset: which limit pattern; ``low``/``high``: the force range (N).
         horizon, rng, device: accepted for the planner interface and ignored (the
             identification is one step; the controller draws nothing).
@@ -197,7 +201,7 @@ class PatternTracking:
                  natural_frequency_rad_s: float = 20.0, damping: float = 0.7,
                  identify: bool = True, spin_feedback_per_s: float = 0.0,
                  max_shear: float = 0.5, online_gains: bool = False, pattern: Any = None,
-                 collective: str = "free",
+                 collective: str = "free", phase: str = "clock",
                  preset: str = "paper",
                  horizon: int = 1, low: ArrayLike = 0.0, high: ArrayLike = 0.75e-3,
                  rng: int | Sequence[torch.Generator] = 0,
@@ -215,6 +219,8 @@ class PatternTracking:
             raise ValueError("spin_feedback_per_s and max_shear must be finite and >= 0")
         from ionocraft.control.yaw_limit import COLLECTIVES
 
+        if phase not in ("clock", "state"):
+            raise ValueError(f"phase must be 'clock' or 'state', got {phase!r}")
         if collective not in COLLECTIVES:
             raise ValueError(f"unknown collective {collective!r}; choose from {COLLECTIVES}")
         lo, hi = float(np.min(low)), float(np.max(high))
@@ -228,6 +234,7 @@ class PatternTracking:
         self.identify, self.collective = bool(identify), collective
         self.spin_gain, self.max_shear = float(spin_feedback_per_s), float(max_shear)
         self.online_gains = bool(online_gains)
+        self.phase = phase
         self._model_ratio: NDArray[np.float64] | None = None
         self.pattern = pattern
         self.low, self.high = lo, hi
@@ -423,7 +430,26 @@ class PatternTracking:
         out["shear"] = self.shear.copy()
         return out
 
+    def _phase_step(self, x: NDArray[np.float64]) -> int | NDArray[np.int64]:
+        """The reference step of this control step: the clock's (start-up, then the period
+        repeated), or with ``phase="state"`` each robot's nearest step of the period
+        (:func:`~ionocraft.control.periodic.orbit_phase`)."""
+        assert self.pattern is not None and self._ref is not None
+        k, s, p = self.step_count, self.pattern.startup_steps, self.pattern.period_steps
+        if self.phase == "state":
+            return s + orbit_phase(x, self._ref[s:s + p], p * self.params.control_dt_s)
+        return k if k < s + p else s + (k - s) % p
+
     # ------------------------------------------------------------------ planner API
+    def applied(self, forces: ArrayLike, index: ArrayLike) -> None:
+        """Tell the in-flight inertia estimate, eq. (2), which forces (k, 4) N robots
+        ``index`` were flown with at the last step, where another controller flew them (a
+        DAgger mixture); by default it assumes its own."""
+        if self.online_gains and self._forces is not None:
+            idx = np.asarray(index, dtype=np.int64).reshape(-1)
+            self._prev_torque[idx] = _axis_torques(np.asarray(forces, dtype=float),
+                                                   self.params.torque_arm_m)
+
     def reset(self) -> None:
         self.step_count = 0
         if self._forces is not None:
@@ -441,25 +467,23 @@ class PatternTracking:
         assert self._forces is not None and self._ref is not None
         assert self._torques is not None and self.gain_ratio is not None
         assert self.pattern is not None
-        k, s, p = self.step_count, self.pattern.startup_steps, self.pattern.period_steps
-        if k >= s + p:
-            k = s + (k - s) % p
+        k: Any = self._phase_step(x)
         if self.online_gains:
             self._online_update(x, idx)
-        ref, ratio = self._ref[k], self.gain_ratio[idx]
+        ratio = self.gain_ratio[idx]
+        ref = np.array(np.broadcast_to(self._ref[k], (len(idx), N_STATES)))
         inertia = ratio * self.inertia_nominal[None]
-        tau_pat = self._torques[k][None]
+        tau_pat = np.atleast_2d(self._torques[k])
         extra = np.zeros((len(idx), 2))
         if self.spin_gain > 0.0:
             lam = self._spin_trim(x, idx)
-            ref = np.repeat(ref[None], len(idx), axis=0)
             ref[:, PHI] += lam * (ref[:, THETA] - self._theta_mean)
             ref[:, OMEGA_X] += lam * ref[:, OMEGA_Y]
-            extra[:, 0] = lam * inertia[:, 0] * tau_pat[0, 1] / self.inertia_nominal[1]
+            extra[:, 0] = lam * inertia[:, 0] * tau_pat[:, 1] / self.inertia_nominal[1]
         self.step_count += 1
         acc_x, acc_y = attitude_pd(x, ref, self.wn, self.zeta)
         tau = ((ratio - 1.0) * tau_pat + inertia * np.stack([acc_x, acc_y], -1) + extra)
-        out = np.clip(self._forces[k][None] + torque_to_forces(tau[:, 0], tau[:, 1],
+        out = np.clip(np.atleast_2d(self._forces[k]) + torque_to_forces(tau[:, 0], tau[:, 1],
                                                                self.params.torque_arm_m),
                       self.low, self.high)
         if self.online_gains:

@@ -158,8 +158,9 @@ class StudentPolicy:
     export); ``forces(obs)`` applies the action scale.
     """
 
-    def __init__(self, weights: Sequence[NDArray[np.float32]], biases: Sequence[NDArray[np.float32]],
-                 obs_mean: ArrayLike, obs_std: ArrayLike, *, last_actions: int,
+    def __init__(self, weights: Sequence[NDArray[np.float32]],
+                 biases: Sequence[NDArray[np.float32]], obs_mean: ArrayLike,
+                 obs_std: ArrayLike, *, last_actions: int,
                  scale: ActionScale, control_dt_s: float, quantization: str = "none",
                  weight_q: Sequence[NDArray[np.int8]] | None = None,
                  weight_scale: Sequence[NDArray[np.float32]] | None = None,

@@ -17,6 +17,9 @@ from ionocraft.seeding import np_rng
 ROBOT_STREAM, INIT_STREAM, NOISE_STREAM, ACTION_STREAM, MODEL_STREAM = range(5)
 """Purposes of the seed streams: inertia draw, start state, state noise, actions/planner,
 model initialisation and minibatches."""
+MIX_STREAM, STUDENT_STREAM = 5, 6
+"""Purposes of the distillation's streams (:mod:`ionocraft.distill`): DAgger's choice of
+teacher or student at each step, the student's initialisation and minibatches."""
 
 
 def build_robots(config: MBRLConfig, robots: Sequence[int] | None = None) -> RobotBatch:
