@@ -38,7 +38,7 @@ from ionocraft.distill.config import DistillConfig
 from ionocraft.distill.controllers import ActionMemory, MixedController, StudentController
 from ionocraft.distill.fit import fit_student
 from ionocraft.distill.student import ActionScale, StudentPolicy
-from ionocraft.distill.teachers import teacher_controller, teacher_model
+from ionocraft.distill.teachers import teacher_controller, teacher_macs, teacher_model
 from ionocraft.mbrl.controllers import Controller, SubsetController
 from ionocraft.mbrl.streams import (
     MIX_STREAM,
@@ -78,6 +78,9 @@ class Distillation:
     students: dict[tuple[str, str], StudentPolicy] = field(default_factory=dict)
     evals: dict[tuple[str, str], Rollout] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)
+    teacher_macs: int | None = None
+    """The teacher's multiply-accumulates per control step and robot
+    (:func:`~ionocraft.distill.teachers.teacher_macs`)."""
 
 
 class _Setup:
@@ -146,7 +149,9 @@ def distill(config: DistillConfig, workdir: str | Path | None = None, *,
     s = _Setup(config, workdir, progress)
     t_teacher = time.perf_counter()
     teacher_eval = s.fly(s.teacher(config.eval_trial, s.test), s.test, config.eval_trial)
-    out = Distillation(config, teacher_eval)
+    out = Distillation(config, teacher_eval,
+                       teacher_macs=teacher_macs(
+                           teacher_controller(s.tc, s.model, config.eval_trial), s.model))
     out.timing["teacher_run_s"] = t_teacher - t0
     if progress is not None:
         progress("teacher", {"summary": summary(teacher_eval)})
@@ -158,7 +163,7 @@ def distill(config: DistillConfig, workdir: str | Path | None = None, *,
         return solo[i]
 
     fit_s = 0.0
-    for m, method in enumerate(config.methods):
+    for method in config.methods:
         for j, hidden in enumerate(config.hidden):
             name = size_name(hidden)
             parts: list[Data] = []
@@ -170,7 +175,8 @@ def distill(config: DistillConfig, workdir: str | Path | None = None, *,
                 obs = np.concatenate([p[0] for p in parts])
                 act = np.concatenate([p[1] for p in parts])
                 tf = time.perf_counter()
-                gen = torch_generator(config.teacher.seed, 1000 * m + j, DAGGER_TRIAL0 + i,
+                # the same stream for both methods: they differ only by their data
+                gen = torch_generator(config.teacher.seed, j, DAGGER_TRIAL0 + i,
                                       STUDENT_STREAM)
                 net, loss = fit_student(obs, act, hidden, gen, epochs=config.epochs,
                                         batch_size=config.batch_size, lr=config.lr,

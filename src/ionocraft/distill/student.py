@@ -50,7 +50,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -118,6 +118,9 @@ class StudentNet(torch.nn.Module):
     """The float32 network of the module docstring: normalisation, tanh layers, tanh output
     (the normalised action). ``forward(obs (n, n_0)) -> a (n, 4)``."""
 
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+
     def __init__(self, n_obs: int, hidden: Sequence[int], generator: torch.Generator | None
                  = None) -> None:
         super().__init__()
@@ -128,16 +131,19 @@ class StudentNet(torch.nn.Module):
             torch.nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         if generator is not None:       # seeded init: PyTorch's default Linear init
             with torch.no_grad():
-                for lin in self.layers:
-                    bound = 1.0 / np.sqrt(lin.in_features)
+                for lin in self.linears():
+                    bound = 1.0 / float(np.sqrt(lin.in_features))
                     lin.weight.uniform_(-bound, bound, generator=generator)
                     lin.bias.uniform_(-bound, bound, generator=generator)
         self.register_buffer("obs_mean", torch.zeros(n_obs))
         self.register_buffer("obs_std", torch.ones(n_obs))
 
+    def linears(self) -> list[torch.nn.Linear]:
+        return [cast(torch.nn.Linear, lin) for lin in self.layers]
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         z = (obs - self.obs_mean) / self.obs_std
-        for lin in self.layers:
+        for lin in self.linears():
             z = torch.tanh(lin(z))
         return z
 
@@ -249,8 +255,8 @@ class StudentPolicy:
     def from_net(cls, net: StudentNet, *, last_actions: int, scale: ActionScale,
                  control_dt_s: float, provenance: dict[str, Any] | None = None
                  ) -> StudentPolicy:
-        ws = [lin.weight.detach().float().cpu().numpy() for lin in net.layers]
-        bs = [lin.bias.detach().float().cpu().numpy() for lin in net.layers]
+        ws = [lin.weight.detach().float().cpu().numpy() for lin in net.linears()]
+        bs = [lin.bias.detach().float().cpu().numpy() for lin in net.linears()]
         return cls(ws, bs, net.obs_mean.cpu().numpy(), net.obs_std.cpu().numpy(),
                    last_actions=last_actions, scale=scale, control_dt_s=control_dt_s,
                    provenance=provenance)
@@ -259,7 +265,7 @@ class StudentPolicy:
         """A torch module with these (dequantised) weights, for export and checks."""
         net = StudentNet(self.n_obs, self.hidden)
         with torch.no_grad():
-            for lin, w, b in zip(net.layers, self.weights, self.biases, strict=True):
+            for lin, w, b in zip(net.linears(), self.weights, self.biases, strict=True):
                 lin.weight.copy_(torch.from_numpy(w))
                 lin.bias.copy_(torch.from_numpy(b))
             net.obs_mean.copy_(torch.from_numpy(self.obs_mean))

@@ -62,3 +62,20 @@ def teacher_controller(config: MBRLConfig, model: Any, trial: int) -> Controller
     action streams."""
     gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in range(config.n_robots)]
     return PlannerController(make_planner(config, model, gens))
+
+
+def teacher_macs(controller: Controller, model: Any) -> int | None:
+    """Multiply-accumulates of the teacher's model per control step and robot: model
+    rollouts per step (candidates x iterations) x horizon x the network's matrix products
+    per prediction. None for a planner over the true simulator (it integrates the
+    equations; no network); 0 for the ``tracking`` law (a few dozen operations per step once
+    the inertia is identified, no model in flight)."""
+    planner = getattr(controller, "planner", None)
+    net = getattr(model, "net", None)
+    if planner is None or net is None:
+        return None
+    if not hasattr(planner, "n_candidates"):
+        return 0
+    per = sum(int(w.shape[-2]) * int(w.shape[-1]) for w in net.weights)  # (members, in, out)
+    rollouts = int(planner.n_candidates) * int(getattr(planner, "iterations", 1))
+    return int(rollouts * int(planner.horizon) * per)

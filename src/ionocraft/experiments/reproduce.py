@@ -98,6 +98,7 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
         units.append(Unit(f"planner_ceiling/{cond}", f"{mod}:planner_ceiling_unit",
                           {"config": c, "planners": pc.planners, "horizons": pc.horizons},
                           cost=cost))
+    units += _distill_units(cfg) if cfg.beyond else []
     m = cfg.mbrl
     for run in m.runs:
         if run.beyond and not cfg.beyond:
@@ -112,6 +113,24 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                 units.append(Unit(f"mbrl/{run.name}/{cond}/seed{seed}", f"{mod}:mbrl_unit",
                                   {"config": c, "references": refs,
                                    "reference_trials": m.reference_trials}, cost=cost))
+    return units
+
+
+def _distill_units(cfg: ReproduceConfig) -> list[Unit]:
+    """``distill/<teacher>/<condition>/seed<k>``, one per teacher x condition x seed."""
+    units = []
+    ds = cfg.distill
+    for t in ds.teachers:
+        for cond in ds.conditions_of(t):
+            for seed in ds.seeds:
+                c = ds.distill_config(t, cond, seed)
+                tc = c["teacher"]
+                flights = c["iterations"] * len(c["hidden"]) * len(c["methods"]) + (
+                    0 if tc["oracle"] else tc["n_trials"] + 1)
+                units.append(Unit(f"distill/{t.name}/{cond}/seed{seed}",
+                                  "ionocraft.experiments.units:distill_unit", {"settings": c},
+                                  cost=5.0 + flights * (c["n_train"] + c["n_test"])
+                                  * tc["max_steps"] / 4000))
     return units
 
 
@@ -168,9 +187,10 @@ def check_units_fit(units: list[Unit], resources: Resources, executor: str,
         n = workers if workers is not None else resources.threads
         resources = dataclasses.replace(resources, memory_limit_bytes=resources.memory_share(n))
     for u in units:
-        if "config" in u.kwargs:
+        mbrl = u.kwargs.get("config", u.kwargs.get("settings", {}).get("teacher"))
+        if mbrl is not None:
             try:
-                MBRLConfig.from_dict(u.kwargs["config"]).check_runnable(resources)
+                MBRLConfig.from_dict(mbrl).check_runnable(resources)
             except ConfigError as exc:
                 raise ConfigError(f"unit {u.key}: {exc}") from None
     for u in units:

@@ -251,6 +251,67 @@ class MBRLSection:
 
 
 @dataclass(frozen=True)
+class DistillTeacherSpec:
+    """One teacher of the distillation: an MBRL configuration (the keys of
+    :class:`ionocraft.mbrl.MBRLConfig`) and the conditions it is distilled in."""
+
+    name: str
+    teacher: dict[str, Any] = field(default_factory=dict)
+    conditions: list[str] | None = None     # None: the section's
+
+
+@dataclass(frozen=True)
+class DistillSection:
+    """Onboard students (beyond = true only): per teacher, condition and seed one unit
+    ``distill/<teacher>/<condition>/seed<k>``. ``options``: the keys of
+    :class:`ionocraft.distill.DistillConfig` other than ``teacher`` (student sizes, DAgger's
+    schedule, robots, training); ``teacher_overrides``: MBRL keys merged on top of every
+    teacher's table (``--quick``: shorter flights)."""
+
+    conditions: list[str] = field(default_factory=lambda: ["nominal", "variation"])
+    seeds: list[int] = field(default_factory=lambda: [0])
+    options: dict[str, Any] = field(default_factory=dict)
+    teacher_overrides: dict[str, Any] = field(default_factory=dict)  # on top of every teacher
+    teachers: list[DistillTeacherSpec] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        names = [t.name for t in self.teachers]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"distill.teachers: names must be unique, got {names}")
+        if "teacher" in self.options:
+            raise ConfigError("distill.options.teacher: not allowed (give teachers as "
+                              "[[distill.teachers]] tables)")
+        for t in self.teachers:
+            if not t.name.replace("_", "").isalnum():
+                raise ConfigError(f"distill.teachers.name must be alphanumeric/underscore: "
+                                  f"{t.name!r}")
+            _no_per_run_keys(t.teacher, f"distill.teachers[{t.name}].teacher",
+                             "section's conditions and seeds")
+        _no_per_run_keys(self.teacher_overrides, "distill.teacher_overrides",
+                         "section's conditions and seeds")
+        for t in self.teachers:
+            for cond in self.conditions_of(t):
+                self.distill_config(t, cond, self.seeds[0] if self.seeds else 0)
+
+    def conditions_of(self, t: DistillTeacherSpec) -> list[str]:
+        return self.conditions if t.conditions is None else t.conditions
+
+    def distill_config(self, t: DistillTeacherSpec, condition: str, seed: int) -> (
+        dict[str, Any]
+    ):
+        """The unit's :class:`~ionocraft.distill.DistillConfig` as a plain dict (checked)."""
+        from ionocraft.distill import DistillConfig
+
+        teacher = deep_merge(deep_merge(t.teacher, self.teacher_overrides),
+                             {"condition": condition, "seed": seed})
+        try:
+            return DistillConfig.from_dict({**self.options, "teacher": teacher}).to_dict()
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"distill.teachers[{t.name}] ({condition}, seed {seed}): "
+                              f"{exc}") from None
+
+
+@dataclass(frozen=True)
 class ReproduceConfig:
     seed: int = 0
     beyond: bool = False          # also run the beyond-the-paper units (planner ceilings, runs
@@ -262,6 +323,7 @@ class ReproduceConfig:
     yaw_limit: YawLimitConfig = field(default_factory=YawLimitConfig)
     mbrl: MBRLSection = field(default_factory=MBRLSection)
     planner_ceiling: PlannerCeilingConfig = field(default_factory=PlannerCeilingConfig)
+    distill: DistillSection = field(default_factory=DistillSection)
     quick: dict[str, Any] = field(default_factory=dict)
 
 

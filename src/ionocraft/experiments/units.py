@@ -138,3 +138,13 @@ def planner_ceiling_unit(config: dict[str, Any], planners: list[str], horizons: 
 
     rows = planner_ceiling(MBRLConfig.from_dict(config), planners, horizons)
     return {"rows": [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]}
+
+
+def distill_unit(settings: dict[str, Any], workdir: Path) -> dict[str, Any]:
+    """An onboard student distilled from one teacher (:mod:`ionocraft.experiments.distill`):
+    per-robot held-out rows of the teacher and the students, the DAgger / BC curves, the cost
+    per control step and traces; the policy files go to ``workdir / "students"``.
+    ``settings``: a :class:`~ionocraft.distill.DistillConfig` as a dict."""
+    from ionocraft.experiments.distill import distill_experiment
+
+    return distill_experiment(settings, workdir)
