@@ -118,6 +118,9 @@ class StudentNet(torch.nn.Module):
     """The float32 network of the module docstring: normalisation, tanh layers, tanh output
     (the normalised action). ``forward(obs (n, n_0)) -> a (n, 4)``."""
 
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+
     def __init__(self, n_obs: int, hidden: Sequence[int], generator: torch.Generator | None
                  = None) -> None:
         super().__init__()
@@ -128,8 +131,8 @@ class StudentNet(torch.nn.Module):
             torch.nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         if generator is not None:       # seeded init: PyTorch's default Linear init
             with torch.no_grad():
-                for lin in self.layers:
-                    bound = 1.0 / np.sqrt(lin.in_features)
+                for lin in self.linears():
+                    bound = float(1.0 / np.sqrt(lin.in_features))
                     lin.weight.uniform_(-bound, bound, generator=generator)
                     lin.bias.uniform_(-bound, bound, generator=generator)
         self.register_buffer("obs_mean", torch.zeros(n_obs))
@@ -140,6 +143,10 @@ class StudentNet(torch.nn.Module):
         for lin in self.layers:
             z = torch.tanh(lin(z))
         return z
+
+    def linears(self) -> list[torch.nn.Linear]:
+        """The layers, typed (``self.layers`` holds only ``torch.nn.Linear``)."""
+        return [m for m in self.layers if isinstance(m, torch.nn.Linear)]
 
 
 def _quantize_rows(w: NDArray[np.float32]) -> tuple[NDArray[np.int8], NDArray[np.float32]]:
@@ -158,8 +165,9 @@ class StudentPolicy:
     export); ``forces(obs)`` applies the action scale.
     """
 
-    def __init__(self, weights: Sequence[NDArray[np.float32]], biases: Sequence[NDArray[np.float32]],
-                 obs_mean: ArrayLike, obs_std: ArrayLike, *, last_actions: int,
+    def __init__(self, weights: Sequence[NDArray[np.float32]],
+                 biases: Sequence[NDArray[np.float32]], obs_mean: ArrayLike,
+                 obs_std: ArrayLike, *, last_actions: int,
                  scale: ActionScale, control_dt_s: float, quantization: str = "none",
                  weight_q: Sequence[NDArray[np.int8]] | None = None,
                  weight_scale: Sequence[NDArray[np.float32]] | None = None,
@@ -248,8 +256,8 @@ class StudentPolicy:
     def from_net(cls, net: StudentNet, *, last_actions: int, scale: ActionScale,
                  control_dt_s: float, provenance: dict[str, Any] | None = None
                  ) -> StudentPolicy:
-        ws = [lin.weight.detach().float().cpu().numpy() for lin in net.layers]
-        bs = [lin.bias.detach().float().cpu().numpy() for lin in net.layers]
+        ws = [lin.weight.detach().float().cpu().numpy() for lin in net.linears()]
+        bs = [lin.bias.detach().float().cpu().numpy() for lin in net.linears()]
         return cls(ws, bs, net.obs_mean.cpu().numpy(), net.obs_std.cpu().numpy(),
                    last_actions=last_actions, scale=scale, control_dt_s=control_dt_s,
                    provenance=provenance)
@@ -258,7 +266,7 @@ class StudentPolicy:
         """A torch module with these (dequantised) weights, for export and checks."""
         net = StudentNet(self.n_obs, self.hidden)
         with torch.no_grad():
-            for lin, w, b in zip(net.layers, self.weights, self.biases, strict=True):
+            for lin, w, b in zip(net.linears(), self.weights, self.biases, strict=True):
                 lin.weight.copy_(torch.from_numpy(w))
                 lin.bias.copy_(torch.from_numpy(b))
             net.obs_mean.copy_(torch.from_numpy(self.obs_mean))
