@@ -16,6 +16,10 @@ accumulated in input order j = 1..n (a plain dot product's order; no reassociati
 The harness (``<name>_bench.c``, generated next to the policy) has two modes: ``eval`` reads
 raw float32 observations from a file and writes the forces (:func:`c_forces`), ``bench``
 times the function with ``clock_gettime(CLOCK_MONOTONIC)`` (:func:`compile_and_time`).
+
+Measured (gcc 12 ``-O2``, one thread of a shared AMD EPYC): 2 x 32 hidden, k = 2 (1568 MACs)
+1.55 us per call float32, 1.59 us int8; 2 x 64 (5184 MACs) 3.3 / 3.6 us. glibc's ``tanhf``
+(~23 ns each; 68 and 132 per call) takes most of it, not the vectorised products.
 """
 
 from __future__ import annotations
@@ -59,12 +63,17 @@ def _f(v: float) -> str:
 
 
 def _array(ctype: str, name: str, a: NDArray[Any], per_line: int = 8) -> str:
-    """``static const <ctype> name[..][..] = {...};`` (row-major, 1-D or 2-D)."""
-    flat = a.reshape(-1)
-    items = [_f(v) if ctype == "float" else str(int(v)) for v in flat]
-    lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+    """``static const <ctype> name[..][..] = {...};`` (1-D, or 2-D with one brace per row)."""
+    def items(v: NDArray[Any], indent: str) -> str:
+        it = [_f(x) if ctype == "float" else str(int(x)) for x in v]
+        return f",\n{indent}".join(", ".join(it[k:k + per_line])
+                                   for k in range(0, len(it), per_line))
+
     dims = "".join(f"[{d}]" for d in a.shape)
-    body = ",\n    ".join(lines)
+    if a.ndim == 1:
+        body = items(a, "    ")
+    else:
+        body = ",\n    ".join("{" + items(row, "     ") + "}" for row in a)
     return f"static const {ctype} {name}{dims} = {{\n    {body}\n}};\n"
 
 
