@@ -200,7 +200,7 @@ def test_state_phase_tracking_is_a_law_of_the_state_and_still_yaws(loop):
             sim.step(pl.plan(sim.state))
         yaws[phase] = sim.state[0, PSI]
     assert abs(yaws["clock"]) > 0 and np.sign(yaws["state"]) == np.sign(yaws["clock"])
-    assert abs(yaws["state"]) > 0.5 * abs(yaws["clock"])
+    assert abs(yaws["state"]) > 0.25 * abs(yaws["clock"])   # a crude square loop
     with pytest.raises(ValueError, match="phase"):
         PatternTracking(TrueDynamics(PAPER, robots), pattern=loop, phase="time")
 
@@ -228,5 +228,26 @@ def test_distill_command_prints_config_and_refuses_unknown_teachers(capsys):
     cfg = json.loads(capsys.readouterr().out)
     assert cfg["n_test"] == 4 and cfg["teacher"]["reward"] == "progress@10"
     assert cfg["teacher"]["planner"]["options"]["phase"] == "state"
-    with pytest.raises(ValueError, match="unknown teacher 'nope'"):
-        main(["distill", "--teacher", "nope", "--print-config"])
+    assert main(["distill", "--teacher", "nope", "--print-config"]) == 2
+    assert "unknown teacher 'nope'; choose from ['tracking_L20'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_state_phase_keeps_the_limit_patterns_yaw():
+    """On the optimised 16 deg pattern (paper, oracle inertia, noise), the state-phase law
+    keeps >= 90 % of the clock law's yaw and the window's margin (measured: 97 %)."""
+    from ionocraft.mbrl.controllers import PlannerController
+    from ionocraft.rollout import rollout
+
+    robots = RobotBatch.sample(PAPER, 6, np.random.default_rng(5))
+    out = {}
+    for phase in ("clock", "state"):
+        pl = PatternTracking(TrueDynamics(PAPER, robots), window_deg=16.0, authority=0.8,
+                             phase=phase)
+        sim = BatchSimulator(PAPER, robots, noise_std=PAPER.noise_std,
+                             rng=[np.random.default_rng(r) for r in range(6)])
+        out[phase] = rollout(PlannerController(pl), sim, np.zeros((6, 12)), 1000)
+    clock, state = (float(np.median(out[p].yaw_rate_deg_s)) for p in ("clock", "state"))
+    assert state >= 0.9 * clock
+    assert not out["state"].crashed.any()
+    assert np.degrees(out["state"].max_attitude_rad).max() < 25.0

@@ -6,7 +6,9 @@
 * :mod:`~ionocraft.distill.teachers`: teachers built from an MBRL configuration;
 * :mod:`~ionocraft.distill.controllers`: the student as a controller, DAgger's mixture;
 * :mod:`~ionocraft.distill.fit`: the student's supervised training;
-* :mod:`~ionocraft.distill.dagger`: the loop, :func:`distill`.
+* :mod:`~ionocraft.distill.dagger`: the loop, :func:`distill`;
+* :mod:`~ionocraft.distill.export` (and :mod:`~ionocraft.distill.c_code`): ONNX, the C99
+  function, their checks against torch and the C function's time per call.
 """
 
 from ionocraft.distill.config import DistillConfig
