@@ -251,3 +251,53 @@ def test_state_phase_keeps_the_limit_patterns_yaw():
     assert state >= 0.9 * clock
     assert not out["state"].crashed.any()
     assert np.degrees(out["state"].max_attitude_rad).max() < 25.0
+
+
+def test_student_flies_the_gymnasium_env_in_newtons_and_normalised(tmp_path):
+    import gymnasium as gym
+
+    from ionocraft.distill.agent import StudentAgent
+
+    pol = _policy()
+    for normalize in (False, True):
+        env = gym.make("ionocraft/Ionocraft-v0", variation=True, max_episode_steps=30,
+                       normalize_actions=normalize)
+        agent = StudentAgent(pol, env)
+        twin = StudentController(pol, 1, PAPER.hover_force_N)
+        obs, _ = env.reset(seed=1)
+        agent.reset()
+        for _ in range(30):
+            a = agent(obs)
+            assert env.action_space.contains(a)
+            f = twin.act(np.asarray(obs, float)[None], np.zeros(1, dtype=np.int64))[0]
+            if normalize:
+                base = env.unwrapped
+                lo, hi = base._command_low, base._command_high
+                np.testing.assert_allclose(lo + (a + 1) * (hi - lo) / 2, f, rtol=1e-6)
+            else:
+                np.testing.assert_allclose(a, f, rtol=1e-12)
+            obs, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                break
+        env.close()
+    with pytest.raises(ValueError, match="actuation='force'"):
+        StudentAgent(pol, gym.make("ionocraft/Ionocraft-v0", actuation="voltage"))
+
+
+def test_student_is_an_mbrl_reference_with_its_own_flight_file(tmp_path):
+    from ionocraft.experiments.mbrl import run_experiment
+    from ionocraft.runs import RunLayout, read_references
+
+    path = _policy().save(tmp_path / "tiny.policy.safetensors")
+    cfg = MBRLConfig.from_dict({"n_robots": 2, "n_trials": 1, "max_steps": 20,
+                                "planner": {"n_candidates": 8, "horizon": 2},
+                                "train": {"epochs": 1}})
+    kind = f"student={path}"
+    out = run_experiment(cfg, tmp_path / "run", references=[kind], reference_trials=1)
+    rows = read_references(out)
+    assert {r["controller"] for r in rows} == {kind} and len(rows) == 2
+    assert RunLayout(out).reference_flights(kind).name == "ref_student_tiny.policy.safetensors.npz"
+    assert RunLayout(out).reference_flights(kind).is_file()
+    run_experiment(cfg, out, references=[kind], reference_trials=1, resume=True)  # accepted
+    with pytest.raises(ValueError, match="student=PATH"):
+        run_experiment(cfg, tmp_path / "bad", references=["studnet"])

@@ -36,6 +36,7 @@ from ionocraft.mbrl import (
     MBRLConfig,
     MBRLRun,
     TrialResult,
+    is_reference,
     run_mbrl,
     run_reference,
     summarize,
@@ -132,9 +133,10 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
         raise ValueError(f"keep_models must be 'all', 'last' or 'none', got {keep_models!r}")
     if isinstance(references, str) or not all(isinstance(r, str) for r in references):
         raise ConfigError(f"references must be a list of names, got {references!r}")
-    unknown = sorted(set(references) - set(REFERENCES))
+    unknown = sorted(r for r in references if not is_reference(r))
     if unknown:
-        raise ValueError(f"unknown reference(s) {unknown}; choose from {list(REFERENCES)}")
+        raise ValueError(f"unknown reference(s) {unknown}; choose from {list(REFERENCES)} "
+                         "or student=PATH (a distilled policy file)")
     if len(set(references)) != len(references):
         raise ConfigError(f"references: repeated names in {list(references)}")
     for key, value in (("reference_trials", reference_trials), ("oracle_trials",

@@ -122,7 +122,7 @@ def _distill_units(cfg: ReproduceConfig) -> list[Unit]:
     ds = cfg.distill
     for t in ds.teachers:
         for cond in ds.conditions_of(t):
-            for seed in ds.seeds:
+            for seed in ds.seeds_of(t):
                 c = ds.distill_config(t, cond, seed)
                 tc = c["teacher"]
                 flights = c["iterations"] * len(c["hidden"]) * len(c["methods"]) + (

@@ -210,11 +210,12 @@ def _no_per_run_keys(table: dict[str, Any], key: str, where: str) -> None:
 
 
 def _check_references(refs: list[str], key: str) -> None:
-    from ionocraft.mbrl import REFERENCES
+    from ionocraft.mbrl import REFERENCES, is_reference
 
-    bad = sorted(set(refs) - set(REFERENCES))
+    bad = sorted(r for r in refs if not is_reference(r))
     if bad or len(set(refs)) != len(refs):
-        raise ConfigError(f"{key}: must be distinct names from {list(REFERENCES)}, got {refs}")
+        raise ConfigError(f"{key}: must be distinct names from {list(REFERENCES)} or "
+                          f"student=PATH, got {refs}")
 
 
 @dataclass(frozen=True)
@@ -253,11 +254,14 @@ class MBRLSection:
 @dataclass(frozen=True)
 class DistillTeacherSpec:
     """One teacher of the distillation: an MBRL configuration (the keys of
-    :class:`ionocraft.mbrl.MBRLConfig`) and the conditions it is distilled in."""
+    :class:`ionocraft.mbrl.MBRLConfig`), the conditions and seeds it is distilled in (default:
+    the section's) and DistillConfig options of its own (a costly teacher's smaller sizes)."""
 
     name: str
     teacher: dict[str, Any] = field(default_factory=dict)
     conditions: list[str] | None = None     # None: the section's
+    seeds: list[int] | None = None          # None: the section's
+    options: dict[str, Any] = field(default_factory=dict)  # on top of the section's options
 
 
 @dataclass(frozen=True)
@@ -272,6 +276,7 @@ class DistillSection:
     seeds: list[int] = field(default_factory=lambda: [0])
     options: dict[str, Any] = field(default_factory=dict)
     teacher_overrides: dict[str, Any] = field(default_factory=dict)  # on top of every teacher
+    max_seeds: int | None = None   # only each teacher's first k seeds (``--quick``: 1)
     teachers: list[DistillTeacherSpec] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -291,10 +296,14 @@ class DistillSection:
                          "section's conditions and seeds")
         for t in self.teachers:
             for cond in self.conditions_of(t):
-                self.distill_config(t, cond, self.seeds[0] if self.seeds else 0)
+                self.distill_config(t, cond, (self.seeds_of(t) or [0])[0])
 
     def conditions_of(self, t: DistillTeacherSpec) -> list[str]:
         return self.conditions if t.conditions is None else t.conditions
+
+    def seeds_of(self, t: DistillTeacherSpec) -> list[int]:
+        seeds = self.seeds if t.seeds is None else t.seeds
+        return seeds if self.max_seeds is None else seeds[: self.max_seeds]
 
     def distill_config(self, t: DistillTeacherSpec, condition: str, seed: int) -> (
         dict[str, Any]
@@ -305,7 +314,8 @@ class DistillSection:
         teacher = deep_merge(deep_merge(t.teacher, self.teacher_overrides),
                              {"condition": condition, "seed": seed})
         try:
-            return DistillConfig.from_dict({**self.options, "teacher": teacher}).to_dict()
+            return DistillConfig.from_dict({**self.options, **t.options,
+                                            "teacher": teacher}).to_dict()
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"distill.teachers[{t.name}] ({condition}, seed {seed}): "
                               f"{exc}") from None

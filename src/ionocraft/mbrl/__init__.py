@@ -63,6 +63,7 @@ from ionocraft.mbrl.controllers import (
 )
 from ionocraft.mbrl.references import (
     REFERENCES,
+    is_reference,
     level_reward,
     reference_controller,
     run_reference,
@@ -96,7 +97,8 @@ __all__ = [
     "CONDITIONS", "DEFAULT_CANDIDATES", "PLANNER_NAMES", "REFERENCES", "ConstantController",
     "Controller", "Flights", "MBRLConfig", "MBRLRun", "OpenLoopController", "PlannerConfig",
     "PlannerController", "RandomController", "RobotPool", "SubsetController", "TrialResult",
-    "build_robots", "fly_robots", "fly_trial", "initial_state_batch", "level_reward",
-    "make_planner", "merge_trials", "paper_config", "primitive_set", "reference_controller",
-    "robot_shards", "run_mbrl", "run_reference", "run_trial", "summarize", "train_models",
+    "build_robots", "fly_robots", "fly_trial", "initial_state_batch", "is_reference",
+    "level_reward", "make_planner", "merge_trials", "paper_config", "primitive_set",
+    "reference_controller", "robot_shards", "run_mbrl", "run_reference", "run_trial", "summarize",
+    "train_models",
 ]

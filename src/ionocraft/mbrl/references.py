@@ -35,7 +35,8 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
     """``hover`` (m g / 4 each thruster), ``level`` (random shooting over the true simulator
     with the yaw-blind reward -(theta^2 + phi^2): the yaw that noise alone produces on a robot
     that is kept level and does not crash), ``random``, ``lie_bracket`` (eps 0.08 s, published
-    primitives), ``oracle`` (the configured planner and reward over the true simulator)."""
+    primitives), ``oracle`` (the configured planner and reward over the true simulator),
+    ``student=PATH`` (a distilled policy file, :mod:`ionocraft.distill`)."""
     params = config.params
     ids = range(len(batch))
     lo, hi = config.force_range_N
@@ -58,10 +59,29 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
         return PlannerController(RandomShooting(
             TrueDynamics(params, batch), level_reward, horizon=config.planner.horizon,
             n_candidates=500, low=lo, high=hi, rng=gens))
-    raise ValueError(f"unknown reference {kind!r}; choose from {REFERENCES}")
+    if is_student(kind):
+        from ionocraft.distill.agent import student_reference
+
+        return student_reference(kind, len(batch), params.hover_force_N)
+    raise ValueError(f"unknown reference {kind!r}; choose from {REFERENCES} or "
+                     f"{STUDENT_PREFIX}PATH")
 
 
 REFERENCES = ("hover", "level", "random", "lie_bracket", "oracle")
+STUDENT_PREFIX = "student="
+"""``student=PATH``: a distilled onboard policy file (:mod:`ionocraft.distill`) as a
+reference controller."""
+
+
+def is_student(kind: str) -> bool:
+    """``student=PATH`` with a non-empty PATH."""
+    return isinstance(kind, str) and kind.startswith(STUDENT_PREFIX) and len(kind) > len(
+        STUDENT_PREFIX)
+
+
+def is_reference(kind: str) -> bool:
+    """A name in :data:`REFERENCES`, or ``student=PATH``."""
+    return kind in REFERENCES or is_student(kind)
 
 
 def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *,

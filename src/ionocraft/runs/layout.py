@@ -136,7 +136,10 @@ class RunLayout:
         return self.flights_dir / f"trial_{int(trial)}.npz"
 
     def reference_flights(self, controller: str) -> Path:
-        """``controller``: a reference name, or ``lie_bracket_noise_free``."""
+        """``controller``: a reference name, or ``lie_bracket_noise_free``; a reference
+        ``student=PATH`` is stored as ``ref_student_<file name>.npz``."""
+        if controller.startswith("student="):
+            controller = "student_" + Path(controller[len("student="):]).name
         return self.flights_dir / f"ref_{controller}.npz"
 
     def model(self, name: str) -> Path:
@@ -149,7 +152,7 @@ class RunLayout:
     def _patterns(self) -> dict[Path, list[re.Pattern[str]]]:
         from ionocraft.mbrl import REFERENCES
 
-        refs = "|".join(re.escape(r) for r in REFERENCES)
+        refs = "|".join([*(re.escape(r) for r in REFERENCES), r"student_[^/\\]+?"])
         return {
             self.root: [_family(re.escape(n)) for n in self.TABLES],
             self.flights_dir: [_family(r"trial_\d+\.npz", r"\.trial_\d+\.tmp\.npz"),
@@ -280,7 +283,7 @@ def read_run_config(path: str | Path) -> tuple[MBRLConfig, dict[str, Any]]:
     known references, trial counts >= 1, ``params`` a table. Returns (config, the parsed
     JSON); anything else raises :class:`~ionocraft.runtime.files.CorruptFile` naming the
     file (``FileNotFoundError`` if there is none)."""
-    from ionocraft.mbrl import REFERENCES, MBRLConfig
+    from ionocraft.mbrl import REFERENCES, MBRLConfig, is_reference
 
     p = Path(path)
     if p.is_dir():
@@ -301,7 +304,7 @@ def read_run_config(path: str | Path) -> tuple[MBRLConfig, dict[str, Any]]:
         raise CorruptFile(p, f"{what}: 'mbrl' is not a valid MBRL configuration: {exc}"
                           ) from None
     refs = d["references"]
-    if not isinstance(refs, list) or not all(isinstance(r, str) and r in REFERENCES
+    if not isinstance(refs, list) or not all(isinstance(r, str) and is_reference(r)
                                              for r in refs) or len(set(refs)) != len(refs):
         raise CorruptFile(p, f"{what}: 'references' must be a list of distinct names from "
                              f"{list(REFERENCES)}, got {refs!r}")

@@ -1,0 +1,70 @@
+"""A student flying the Gymnasium env, and a student as an ``ionocraft mbrl`` reference.
+
+In the env (``ionocraft/Ionocraft-v0`` or :class:`~ionocraft.env.IonocraftEnv`, force
+actuation)::
+
+    policy = StudentPolicy.load("dagger_2x32.policy.safetensors")
+    env = gym.make("ionocraft/Ionocraft-v0", variation=True, max_episode_steps=1000)
+    agent = StudentAgent(policy, env)
+    obs, _ = env.reset(seed=0)
+    agent.reset()
+    while True:
+        obs, reward, terminated, truncated, _ = env.step(agent(obs))
+        if terminated or truncated:
+            break
+
+The agent takes the env's observation (the 12-state with the env's noise), keeps only what
+the student sees (:func:`~ionocraft.distill.student.observe`) and returns the forces in the
+env's action space: newtons, or the env's normalised [-1, 1] when it was made with
+``normalize_actions=True``.
+
+As a reference controller (``ionocraft mbrl --references student=PATH``, or
+``reproduce``'s references): ``student=PATH`` flies the policy file at PATH on the run's
+robots with their start states and noise (:func:`student_reference`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ionocraft.distill.controllers import StudentController
+from ionocraft.distill.student import StudentPolicy
+
+
+class StudentAgent:
+    """``agent(obs) -> action`` for one env (module docstring); ``reset()`` at each
+    episode start (clears the memory of applied actions)."""
+
+    def __init__(self, policy: StudentPolicy, env: Any) -> None:
+        base = env.unwrapped
+        if getattr(base, "actuation", "force") != "force":
+            raise ValueError(f"a student gives thruster forces; make the env with "
+                             f"actuation='force' (it has {base.actuation!r})")
+        self.policy, self.env = policy, base
+        self.ctrl = StudentController(policy, 1, base.params.hover_force_N)
+        self._index = np.zeros(1, dtype=np.int64)
+
+    def reset(self) -> None:
+        self.ctrl.reset()
+
+    def __call__(self, obs: Any) -> NDArray[Any]:
+        x = np.asarray(obs, dtype=float).reshape(1, -1)
+        forces = self.ctrl.act(x, self._index)[0]
+        if not self.env.normalize_actions:
+            return forces.astype(self.env.action_space.dtype)
+        lo, hi = self.env._command_low, self.env._command_high
+        return np.clip(2.0 * (forces - lo) / (hi - lo) - 1.0, -1.0, 1.0).astype(np.float32)
+
+
+def student_reference(kind: str, n_robots: int, hover_force_N: float) -> StudentController:
+    """The controller of reference ``student=PATH`` (the policy file is read and checked)."""
+    from ionocraft.mbrl.references import STUDENT_PREFIX
+
+    path = Path(kind[len(STUDENT_PREFIX):])
+    ctrl = StudentController(StudentPolicy.load(path), n_robots, hover_force_N,
+                             name=f"student:{path.name.removesuffix('.safetensors')}")
+    return ctrl
