@@ -49,14 +49,17 @@ from ionocraft.distill.c_code import (
 )
 from ionocraft.distill.student import StudentPolicy
 
-__all__ = ["RANDOM_SHOOTING_MACS", "CompileError", "CompilerNotFound", "ForceNet",
+__all__ = ["RANDOM_SHOOTING_FLOPS", "RANDOM_SHOOTING_MACS", "CompileError", "CompilerNotFound",
+           "ForceNet",
            "build_harness", "c_forces", "c_source", "compile_and_time", "export_all",
            "export_onnx", "find_compiler", "format_export_report", "onnx_forces",
            "sample_observations", "torch_forces", "write_c"]
 
-RANDOM_SHOOTING_MACS = 645e6
-"""Multiplies per control step of the paper's random-shooting planner (N = 500 candidates
-through the 250-wide ensemble layers; :mod:`ionocraft.models.gemm_path`)."""
+RANDOM_SHOOTING_FLOPS = 645e6
+"""FLOPs of one random-shooting MPC step for one robot (the paper's planner: N = 500
+candidates x H = 5 steps through the ``published`` 3 x 250 model; each multiply-accumulate
+counts 2), 322.5 M multiply-accumulates."""
+RANDOM_SHOOTING_MACS = RANDOM_SHOOTING_FLOPS / 2
 
 
 # --------------------------------------------------------------------------- ONNX
@@ -168,6 +171,7 @@ def export_all(policy: StudentPolicy, folder: str | Path, name: str = "ionocraft
         "weight_bytes_float32": _float32_weight_bytes(policy),
         "weight_bytes_int8": policy.quantized().weight_bytes(),
         "macs_ratio_random_shooting": RANDOM_SHOOTING_MACS / policy.macs_per_step(),
+        "flops_ratio_random_shooting": RANDOM_SHOOTING_FLOPS / (2 * policy.macs_per_step()),
         "states": int(states), "files": {k: str(v) for k, v in files.items()},
         "onnx": _diff(onnx_forces(files["onnx"], obs), ref, span)}
     try:
@@ -185,8 +189,8 @@ def format_export_report(report: dict[str, Any]) -> str:
     on, c = report["onnx"], report["c"]
     lines = [f"policy {report['name']}: hidden {report['hidden']}, {report['n_obs']} "
              f"observations, {report['quantization']}",
-             f"MACs per step: {report['macs_per_step']} "
-             f"(random shooting {RANDOM_SHOOTING_MACS:.3g}: "
+             f"MACs per step: {report['macs_per_step']} (random shooting "
+             f"{RANDOM_SHOOTING_MACS:.4g} MACs = {RANDOM_SHOOTING_FLOPS:.3g} FLOPs: "
              f"{report['macs_ratio_random_shooting']:.3g} x more)",
              f"weight bytes: {report['weight_bytes_float32']} float32, "
              f"{report['weight_bytes_int8']} int8 per row",
