@@ -157,7 +157,8 @@ def test_export_all_writes_checks_and_reports(tmp_path):
     for suffix in (".policy.safetensors", ".onnx", ".h", ".c"):
         assert (tmp_path / f"p32{suffix}").is_file()
     assert rep["onnx"]["max_rel_range"] <= 1e-6 and rep["c"]["max_rel_range"] <= 1e-5
-    assert rep["macs_ratio_random_shooting"] == pytest.approx(645e6 / 1568)
+    assert rep["macs_ratio_random_shooting"] == pytest.approx(322.5e6 / 1568)  # 645 MFLOP
+    assert rep["flops_ratio_random_shooting"] == pytest.approx(645e6 / (2 * 1568))
     assert rep["weight_bytes_float32"] > rep["weight_bytes_int8"]
     text = format_export_report(rep)
     assert "MACs per step: 1568" in text and "ns/call" in text
