@@ -7,8 +7,9 @@ and the path planning takes), ``planning`` (MPC step, GFLOP/s, fraction of that 
 ``contention`` (planning step and simulator quiet, then beside ``--busy N`` busy processes the
 benchmark starts itself, as slowdown ratios, under ionocraft's thread policy and under
 spinning OpenMP threads), ``robots`` (one paper-size MBRL trial in one process against the
-same trial shared by ``--workers N`` processes, ``--robot-workers``), or ``all`` (default;
-everything but e2e, contention and robots).
+same trial shared by ``--workers N`` processes, ``--robot-workers``), ``distill`` (the onboard
+student's C function and NumPy forward pass per control step, beside one random-shooting
+step), or ``all`` (default; everything but e2e, contention and robots).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention", "robots")
+WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention", "robots",
+         "distill")
 
 
 NAME = "bench"
@@ -97,6 +99,10 @@ def collect(args: argparse.Namespace) -> dict[str, Any]:
         from ionocraft.bench.planning import bench_training
 
         res["train"] = bench_training()
+    if w in ("all", "distill"):
+        from ionocraft.bench.distill import bench_distill
+
+        res["distill"] = bench_distill(args.repeat)
     if w == "contention":
         from ionocraft.bench.contention import bench_contention
 
@@ -245,10 +251,39 @@ def _robots_rows(r: dict[str, Any]) -> list[_Row]:
             _row("  robot workers' start, once per run", f"{r['pool_start_s']:.1f} s")]
 
 
+def _distill_rows(d: dict[str, Any]) -> list[_Row]:
+    """Per student size and precision: MACs and bytes against their targets, the C function's
+    calls/s and its time beside one random-shooting step."""
+    goal = d["targets"]
+    rows = []
+    for r in d["rows"]:
+        name = f"student {len(r['hidden'])}x{r['hidden'][0]}, {r['quantization']}"
+        rows.append(_row(f"{name}: MACs, weight bytes per step",
+                         f"{r['macs_per_step']:,} MACs, {r['weight_bytes']:,} B",
+                         "random shooting 645 MFLOP",
+                         f"{r['flops_ratio_random_shooting']:,.0f}x fewer FLOPs",
+                         f"<= {goal['macs']:,}, <= {goal['weight_bytes']:,} B, "
+                         f">= {goal['flops_ratio']:,}x",
+                         r["macs_per_step"] <= goal["macs"]
+                         and r["weight_bytes"] <= goal["weight_bytes"]
+                         and r["flops_ratio_random_shooting"] >= goal["flops_ratio"]))
+        if "c_ns_per_call" in r:
+            rows.append(_row(f"{name}: C function, one core",
+                             f"{r['c_calls_per_s']:,.0f} calls/s ({r['c_ns_per_call']:.0f} ns)",
+                             f"{d['random_shooting_ms']:.2f} ms (random shooting step)",
+                             f"{r['random_shooting_over_c']:,.0f}x faster",
+                             f">= {goal['calls_per_s']:,} calls/s",
+                             r["c_calls_per_s"] >= goal["calls_per_s"]))
+        else:
+            rows.append(_row(f"{name}: C function", f"not measured: {r['c_skipped']}"))
+        rows.append(_row(f"{name}: NumPy float32 forward", f"{r['numpy_us_per_call']:.1f} us"))
+    return rows
+
+
 _SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], list[_Row]]], ...] = (
     ("sim", _sim_rows), ("gemm", _gemm_rows), ("planning", _planning_rows),
     ("mppi", _mppi_rows), ("train", _train_rows), ("e2e", _e2e_rows),
-    ("contention", _contention_rows), ("robots", _robots_rows),
+    ("contention", _contention_rows), ("robots", _robots_rows), ("distill", _distill_rows),
 )
 """The table's sections in print order: a ``collect()`` key and the rows it gives."""
 
