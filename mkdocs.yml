@@ -50,6 +50,7 @@ nav:
       - The nonholonomic analysis: analysis.md
       - Model-based RL: mbrl.md
       - The yaw limit: yaw_limit.md
+      - The onboard controller: distill.md
   - Methods:
       - Definitions: definitions.md
       - Reproducibility: reproducibility.md

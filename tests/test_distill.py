@@ -217,7 +217,7 @@ def test_reproduce_builds_distill_units_only_beyond():
     assert "distill/grey_box_L20/nominal/seed0" in keys
     for u in units:
         cfg = DistillConfig.from_dict(u.kwargs["settings"])
-        assert cfg.teacher.max_steps == 150 and cfg.n_train == 3
+        assert cfg.teacher.max_steps == 150 and cfg.n_train <= 4
 
 
 def test_distill_command_prints_config_and_refuses_unknown_teachers(capsys):

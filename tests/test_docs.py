@@ -15,9 +15,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-HAND_WRITTEN = ("index.md", "usage.md", "simulator.md", "analysis.md", "mbrl.md", "yaw_limit.md")
+HAND_WRITTEN = ("index.md", "usage.md", "simulator.md", "analysis.md", "mbrl.md", "yaw_limit.md",
+                "distill.md")
 """Pages written by hand: they explain, and point to the generated pages for numbers."""
-MEASUREMENT = re.compile(r"\d(?:\.\d+)? ?(?:deg/s|ms\b|GFLOP|M substeps|samples/s)")
+MEASUREMENT = re.compile(r"\d(?:\.\d+)? ?(?:deg/s|ms\b|GFLOP|M substeps|samples/s|calls/s|ns/call)")
 """A measured figure typed into prose (a yaw rate, a time, a rate)."""
 
 

@@ -60,6 +60,15 @@ class StudentAgent:
         return np.clip(2.0 * (forces - lo) / (hi - lo) - 1.0, -1.0, 1.0).astype(np.float32)
 
 
+def reference_or_student(kind: str, config: Any, trial: int, batch: Any) -> Any:
+    """:func:`ionocraft.mbrl.reference_controller`, and ``student=PATH`` a student."""
+    from ionocraft.mbrl.references import is_student, reference_controller
+
+    if is_student(kind):
+        return student_reference(kind, len(batch), config.params.hover_force_N)
+    return reference_controller(kind, config, trial, batch)
+
+
 def student_reference(kind: str, n_robots: int, hover_force_N: float) -> StudentController:
     """The controller of reference ``student=PATH`` (the policy file is read and checked)."""
     from ionocraft.mbrl.references import STUDENT_PREFIX

@@ -28,7 +28,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -86,8 +85,7 @@ class Distillation:
 class _Setup:
     """The robots, ids, force scale and teacher model shared by every flight."""
 
-    def __init__(self, config: DistillConfig, workdir: str | Path | None,
-                 progress: Progress | None) -> None:
+    def __init__(self, config: DistillConfig, model: Any) -> None:
         self.config = config
         self.tc = config.teacher_config
         self.params = self.tc.params
@@ -95,7 +93,7 @@ class _Setup:
         self.train = np.arange(config.n_train)
         self.test = np.arange(config.n_train, config.n_robots)
         self.scale = ActionScale(*self.tc.force_range_N)
-        self.model = teacher_model(self.tc, workdir, progress)
+        self.model = teacher_model(self.tc) if model is None else model
 
     def teacher(self, trial: int, ids: NDArray[np.int64]) -> Controller:
         return SubsetController(teacher_controller(self.tc, self.model, trial), ids)
@@ -138,15 +136,17 @@ def summary(fl: Rollout) -> dict[str, float]:
             "median_max_angle_deg": float(np.median(att))}
 
 
-def distill(config: DistillConfig, workdir: str | Path | None = None, *,
+def distill(config: DistillConfig, *, model: Any = None,
             progress: Progress | None = None) -> Distillation:
     """Run the teacher, then DAgger and/or BC for every student size (module docstring).
 
+    ``model``: the teacher's model for all n_train + n_test robots (default:
+    :func:`~ionocraft.distill.teachers.teacher_model`, the teacher's MBRL run in memory).
     ``progress(event, info)``: ``teacher`` (the teacher's held-out flights are done) and
     ``iteration`` (method, size, iteration, labels, the student's held-out summary).
     """
     t0 = time.perf_counter()
-    s = _Setup(config, workdir, progress)
+    s = _Setup(config, model)
     t_teacher = time.perf_counter()
     teacher_eval = s.fly(s.teacher(config.eval_trial, s.test), s.test, config.eval_trial)
     out = Distillation(config, teacher_eval,

@@ -13,8 +13,6 @@ an MBRL trial would.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from ionocraft.mbrl.config import MBRLConfig
@@ -23,34 +21,25 @@ from ionocraft.mbrl.streams import ACTION_STREAM, build_robots
 from ionocraft.seeding import torch_generator
 
 
-def teacher_model(config: MBRLConfig, workdir: str | Path | None = None,
-                  progress: Callable[[str, dict[str, Any]], None] | None = None) -> Any:
-    """The model the teacher plans with, for all ``config.n_robots`` robots.
-
-    Oracle: the true simulator. Otherwise the MBRL run of ``config`` -- in
-    ``workdir / "teacher"`` (a run folder, resumed if interrupted; its model ``models/last``
-    is loaded), or in memory without a workdir -- and its last trial's model.
+def teacher_model(config: MBRLConfig) -> Any:
+    """The model the teacher plans with, for all ``config.n_robots`` robots: the true
+    simulator (oracle), or the last trial's model of the MBRL run of ``config``, run here in
+    memory (:func:`ionocraft.mbrl.run_mbrl`). A run folder that keeps the teacher's run
+    across interruptions is :func:`ionocraft.experiments.distill.teacher_from_run_folder`'s.
     """
-    import torch
-
     if config.oracle:
         from ionocraft.models.oracle import TrueDynamics
 
         return TrueDynamics(config.params, build_robots(config))
-    if workdir is None:
-        from ionocraft.mbrl import run_mbrl
+    from ionocraft.mbrl import run_mbrl
 
-        run = run_mbrl(config)
-        model = run.dynamics
-    else:
-        from ionocraft.experiments.mbrl import run_experiment
-        from ionocraft.models.io import load_dynamics
-        from ionocraft.runs import RunLayout
+    return planning_model(config, run_mbrl(config).dynamics)
 
-        folder = Path(workdir) / "teacher"
-        run_experiment(config, folder, references=(), resume=True, keep_models="last",
-                       progress=progress)
-        model = load_dynamics(RunLayout(folder).model("last"))
+
+def planning_model(config: MBRLConfig, model: Any) -> Any:
+    """A learned teacher model set to plan in the configured precision."""
+    import torch
+
     if model is None:
         raise ValueError("the teacher's run has no learned model (n_trials must be >= 1)")
     model.dtype = getattr(torch, config.planning_dtype)

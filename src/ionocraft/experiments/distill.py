@@ -13,7 +13,9 @@ data for a unit result and the report:
 * ``traces``: held-out robot 0's yaw over time (every 5th step) and the first 60 steps of
   forces (mN), for the teacher and each final student.
 
-The policies are written to ``<workdir>/students/<method>_<size>.policy.safetensors``.
+The teacher's MBRL run is ``<workdir>/teacher`` (a run folder, resumed after an
+interruption); the policies are written to
+``<workdir>/students/<method>_<size>.policy.safetensors``.
 Timings are left out of the result (its numbers depend only on the configuration).
 """
 
@@ -60,6 +62,22 @@ def trace(fl: Rollout) -> dict[str, list[float]]:
             "forces_mN": np.round(forces, 6).tolist()}
 
 
+def teacher_from_run_folder(config: Any, folder: Path,
+                            progress: Any = None) -> Any:
+    """The teacher's model (:func:`ionocraft.distill.teachers.teacher_model`) with its MBRL
+    run in ``folder`` (a run folder, resumed if interrupted; its ``models/last`` loaded)."""
+    from ionocraft.distill.teachers import planning_model, teacher_model
+    from ionocraft.experiments.mbrl import run_experiment
+    from ionocraft.models.io import load_dynamics
+    from ionocraft.runs import RunLayout
+
+    if config.oracle:
+        return teacher_model(config)
+    run_experiment(config, folder, references=(), resume=True, keep_models="last",
+                   progress=progress)
+    return planning_model(config, load_dynamics(RunLayout(folder).model("last")))
+
+
 def distill_experiment(config: dict[str, Any], workdir: Path) -> dict[str, Any]:
     """Run one distillation (module docstring) and return its result."""
     from ionocraft.distill import distill
@@ -82,8 +100,9 @@ def distill_experiment(config: dict[str, Any], workdir: Path) -> dict[str, Any]:
                     f"{100 * info['crash_rate']:.0f} %")
             unit_progress(done["n"] / n_steps, note)
 
-    res = distill(cfg, workdir, progress=progress)
     tc = cfg.teacher_config
+    model = teacher_from_run_folder(tc, Path(workdir) / "teacher", progress)
+    res = distill(cfg, model=model, progress=progress)
     test = np.arange(cfg.n_train, cfg.n_robots)
     batch = build_robots(tc).subset(test)
     teacher = flight_rows(res.teacher_eval, "teacher", test, batch)

@@ -30,6 +30,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from ionocraft.distill.agent import reference_or_student
 from ionocraft.mbrl import (
     REFERENCES,
     Flights,
@@ -213,7 +214,7 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
             continue
         t0 = time.perf_counter()
         trials = range(1, (oracle_trials if kind in ("oracle", "level") else k_ref) + 1)
-        recs, fls = run_reference(kind, config, list(trials))
+        recs, fls = run_reference(kind, config, list(trials), make=reference_or_student)
         ref_records += recs
         save_flights(layout.reference_flights(kind), fls[0], recs)
         if kind == "lie_bracket":  # the paper's "ideal" line: no noise

@@ -35,8 +35,10 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
     """``hover`` (m g / 4 each thruster), ``level`` (random shooting over the true simulator
     with the yaw-blind reward -(theta^2 + phi^2): the yaw that noise alone produces on a robot
     that is kept level and does not crash), ``random``, ``lie_bracket`` (eps 0.08 s, published
-    primitives), ``oracle`` (the configured planner and reward over the true simulator),
-    ``student=PATH`` (a distilled policy file, :mod:`ionocraft.distill`)."""
+    primitives), ``oracle`` (the configured planner and reward over the true simulator).
+    ``student=PATH`` (a distilled policy file) is made by the caller's ``make``
+    (:func:`run_reference`; :mod:`ionocraft.experiments.mbrl` passes
+    :func:`ionocraft.distill.agent.reference_or_student`)."""
     params = config.params
     ids = range(len(batch))
     lo, hi = config.force_range_N
@@ -59,10 +61,6 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
         return PlannerController(RandomShooting(
             TrueDynamics(params, batch), level_reward, horizon=config.planner.horizon,
             n_candidates=500, low=lo, high=hi, rng=gens))
-    if is_student(kind):
-        from ionocraft.distill.agent import student_reference
-
-        return student_reference(kind, len(batch), params.hover_force_N)
     raise ValueError(f"unknown reference {kind!r}; choose from {REFERENCES} or "
                      f"{STUDENT_PREFIX}PATH")
 
@@ -85,9 +83,13 @@ def is_reference(kind: str) -> bool:
 
 
 def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *,
-                  noise: bool = True) -> tuple[list[ReferenceRow], list[Flights]]:
+                  noise: bool = True, make: Any = None) -> tuple[list[ReferenceRow],
+                                                                list[Flights]]:
     """Fly a reference controller on the run's robots, with the start states and noise streams
-    of the given MPC trials (common random numbers). ``noise=False``: noise-free flights."""
+    of the given MPC trials (common random numbers). ``noise=False``: noise-free flights.
+    ``make(kind, config, trial, batch) -> Controller`` builds it (default
+    :func:`reference_controller`)."""
+    make = reference_controller if make is None else make
     params = config.params
     batch = build_robots(config)
     records: list[ReferenceRow] = []
@@ -95,7 +97,7 @@ def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *
     for trial in trials:
         x0 = initial_state_batch(config, trial)
         rngs = [np_rng(config.seed, r, trial, NOISE_STREAM) for r in range(config.n_robots)]
-        ctrl = reference_controller(kind, config, trial, batch)
+        ctrl = make(kind, config, trial, batch)
         fl = fly_robots(ctrl, params, batch, x0, rngs if noise else None, config.max_steps,
                  noise_std=None if noise else 0.0)
         m = fl.metrics(config.max_steps)
