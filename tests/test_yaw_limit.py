@@ -445,3 +445,20 @@ def test_report_section_from_a_unit_row(small_paper, tmp_path):
         f"{100 * 1.0 / small_paper.yaw_rate_deg_s:.0f} %")
     assert all(b.path.exists() for b in doc.blocks if isinstance(b, Figure))
     assert (tmp_path / "tables" / "yaw_limit.csv").read_text().count("\n") == 2
+
+
+def test_yaw_limit_reports_each_orbit_and_stage_to_progress_and_the_log(caplog):
+    """Issue 31: a long search shows what it is doing (periods tried, stages) through the
+    project's logging and a progress callback (the CLI's bar)."""
+    import logging
+
+    from ionocraft.control.yaw_limit import yaw_limit
+
+    events = []
+    with caplog.at_level(logging.INFO, logger="ionocraft.yaw_limit"):
+        yaw_limit("paper", 10.0, "free", periods=[20], starts=1, maxiter=3,
+                  progress=lambda e, info: events.append((e, info)))
+    kinds = [e if e == "period" else info["stage"] for e, info in events]
+    assert kinds == ["period", "start-up", "verify"]
+    assert events[0][1]["period_steps"] == 20 and events[0][1]["tried"] == 1
+    assert any("period 20 (start 1)" in r.getMessage() for r in caplog.records)

@@ -12,10 +12,11 @@ preset's control rate. See ``docs/yaw_limit.md``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from ionocraft.control.yaw_limit import (
@@ -71,6 +72,43 @@ def _where(row: Mapping[str, Any]) -> str:
     return "NO"
 
 
+@contextlib.contextmanager
+def _bar(args: argparse.Namespace) -> Iterator[Any]:
+    """A rich progress bar on stderr over every window x collective x enforce: one step per
+    orbit solved and per later stage (start-up, verification, noisy flights), with the
+    elapsed and the estimated remaining time; the total grows when the search extends."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    per_row = (len(args.periods) if args.periods else 3 + 1) + max(args.starts - 1, 0) + 2 + (
+        1 if args.noise_flights > 0 else 0)
+    rows = len(args.window) * len(args.collective) * len(args.enforce)
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                   TextColumn("left"), TimeRemainingColumn(),
+                   console=Console(stderr=True), transient=False)
+    task = bar.add_task("yaw limit", total=rows * per_row)
+    state = {"done": 0}
+
+    def progress(event: str, info: dict[str, Any]) -> None:
+        state["done"] += 1
+        total = bar.tasks[0].total or 0
+        if state["done"] >= total:       # the search extended past the estimate
+            bar.update(task, total=state["done"] + 1)
+        what = (f"period {info['period_steps']}: {info['rate_deg_s']:.1f} deg/s"
+                if event == "period" else info["stage"])
+        bar.update(task, advance=1,
+                   description=f"yaw limit L={info['window_deg']:g} deg, {what}")
+
+    with bar:
+        yield progress
+
+
 def run(args: argparse.Namespace) -> int:
     from ionocraft.control.yaw_limit import MIN_WINDOW_DEG
 
@@ -80,11 +118,13 @@ def run(args: argparse.Namespace) -> int:
     if args.noise_flights < 0:
         raise ValueError(f"--noise-flights must be >= 0, got {args.noise_flights}")
     t0 = time.perf_counter()
-    rows = yaw_limit_rows(args.preset, tuple(args.window), tuple(args.collective), args.seed,
-                          enforce=tuple(args.enforce), noise_flights=args.noise_flights,
-                          periods=args.periods, starts=args.starts, maxiter=args.maxiter,
-                          force_range=args.force_range, authority=args.authority,
-                          feedback_rad_s=args.feedback)
+    with _bar(args) as progress:
+        rows = yaw_limit_rows(args.preset, tuple(args.window), tuple(args.collective),
+                              args.seed, enforce=tuple(args.enforce),
+                              noise_flights=args.noise_flights, periods=args.periods,
+                              starts=args.starts, maxiter=args.maxiter,
+                              force_range=args.force_range, authority=args.authority,
+                              feedback_rad_s=args.feedback, progress=progress)
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps({"preset": args.preset, "seed": args.seed, "wall_s": wall,

@@ -14,8 +14,10 @@ Method and results: ``docs/yaw_limit.md``.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any, cast
 
@@ -192,6 +194,12 @@ def _checked_setup(preset: str | IonocraftParams, window_deg: float, collective:
     return params, full, act, int(round(n_steps))
 
 
+log = logging.getLogger("ionocraft.yaw_limit")
+Progress = Callable[[str, dict[str, Any]], None]
+"""``progress(event, info)``: ``period`` (an orbit solved: its period, start, rate and
+whether it met the window) and ``stage`` (``start-up``, ``verify``, ``robustness``)."""
+
+
 class _PeriodSearch:
     """The period search of :func:`yaw_limit`: the orbit of each period tried, from its
     small-angle warm start; extended while the best period is at the edge of the set, refined
@@ -199,8 +207,10 @@ class _PeriodSearch:
     generator, drawn in that order, seeds the perturbed starts."""
 
     def __init__(self, st: _Setup, periods: list[int] | None, n_periods: int, maxiter: int,
-                 seed: int) -> None:
+                 seed: int, progress: Progress | None = None) -> None:
         self.st, self.maxiter, self.seed = st, maxiter, seed
+        self.progress = progress
+        self.t0 = time.perf_counter()
         self.auto = periods is None
         self.warm: dict[int, dict[str, Any]]
         if periods is not None:
@@ -231,6 +241,16 @@ class _PeriodSearch:
             orbits[pp] = r
         else:
             orbits[pp]["starts"] = r["starts"]
+        info = {"window_deg": math.degrees(st.window), "collective": st.collective,
+                "enforce": st.enforce, "period_steps": pp, "start": r["starts"],
+                "rate_deg_s": math.degrees(r["rate_rad_s"]), "ok": bool(r["ok"]),
+                "tried": len(orbits), "elapsed_s": time.perf_counter() - self.t0}
+        log.info("yaw limit L=%g deg %s/%s: period %d (start %d) %.1f deg/s%s; %d periods "
+                 "tried, %.0f s", info["window_deg"], st.collective, st.enforce, pp,
+                 r["starts"], info["rate_deg_s"], "" if r["ok"] else " (window or orbit not met)",
+                 len(orbits), info["elapsed_s"])
+        if self.progress is not None:
+            self.progress("period", info)
 
     def best_period(self) -> int:
         orbits = self.orbits
@@ -276,7 +296,8 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
               maxiter: int = 60, startup_fraction: float = 0.5, seed: int = 0,
               horizon_s: float = 10.0, force_range: str | tuple[float, float] = "planner",
               noise_flights: int = 0, extend: int = 4, authority: float = 1.0,
-              feedback_rad_s: float | None = None) -> YawLimitResult:
+              feedback_rad_s: float | None = None,
+              progress: Progress | None = None) -> YawLimitResult:
     """The highest yaw rate sustained inside the window, verified in ``BatchSimulator``.
 
     Args:
@@ -303,6 +324,8 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
             whole range (lo, hi) -- headroom for tracking under noise.
         feedback_rad_s: w_n of that feedback (default: 4 rad/s for ``paper``, 40 for
             ``physical``).
+        progress: called after each orbit solved and at each later stage
+            (:data:`Progress`); every step is also logged at INFO (``ionocraft -v``).
     """
     t_start = time.perf_counter()
     params, full, act, n_steps = _checked_setup(preset, window_deg, collective, enforce,
@@ -311,8 +334,16 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
     big_l = math.radians(window_deg)
     st = _Setup(params, act, big_l, collective, enforce)
     notes: list[str] = []
-    search = _PeriodSearch(st, periods, n_periods, maxiter, seed)
+    search = _PeriodSearch(st, periods, n_periods, maxiter, seed, progress)
     search.run_all(extend, starts)
+
+    def stage(name: str) -> None:
+        log.info("yaw limit L=%g deg %s/%s: %s, %.0f s", window_deg, collective, enforce,
+                 name, time.perf_counter() - t_start)
+        if progress is not None:
+            progress("stage", {"stage": name, "window_deg": float(window_deg),
+                               "elapsed_s": time.perf_counter() - t_start})
+
     orbits, warm = search.orbits, search.warm
     good_orbits = [o for o in orbits.values() if o["ok"]]
     if not good_orbits:
@@ -323,7 +354,9 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
     edge = len(searched) > 1 and p in (searched[0], searched[-1])
     if edge:
         notes.append(f"best period {p} is at the edge of the searched set {searched}")
+    stage("start-up")
     su = start_up(st, orbit, max(4, math.ceil(startup_fraction * p)), maxiter, notes)
+    stage("verify")
     period_forces = np.roll(orbit["flight"]["forces"], -su["phase"], axis=0)
     pattern = PeriodicPattern(su["forces"], period_forces, params.control_dt_s)
     schedule = pattern.schedule(n_steps)
@@ -361,6 +394,7 @@ def yaw_limit(preset: str | IonocraftParams = "paper", window_deg: float = 20.0,
         substep_gap=float(flight["substep_gap"]), horizon_s=t_flight, wall_s=0.0,
         pattern=pattern, notes=notes)
     if noise_flights > 0:
+        stage("robustness")
         result.robustness = robustness(params, pattern, noise_flights, seed,
                                        horizon_steps=n_steps, force_range=(full.lo, full.hi),
                                        natural_frequency_rad_s=feedback_rad_s)
