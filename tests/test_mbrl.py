@@ -515,3 +515,19 @@ def test_a_failing_robot_group_stops_the_pool_and_names_the_error():
     assert not multiprocessing.active_children()
     run = run_mbrl(cfg, workers=8)
     assert sorted({r["robot"] for r in run.records}) == [0, 1]
+
+
+def test_run_mbrl_prints_a_line_per_trial_by_default(capsys):
+    """Issue 31: a run in Python shows its progress, one line per trial, unless told not to."""
+    from ionocraft.mbrl import MBRLConfig, run_mbrl
+
+    cfg = MBRLConfig.from_dict({"n_robots": 2, "n_trials": 1, "max_steps": 15,
+                                "planner": {"n_candidates": 8, "horizon": 2},
+                                "train": {"epochs": 1}})
+    run_mbrl(cfg)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2
+    assert lines[0].startswith("trial 0/1 (random actions): median yaw ")
+    assert lines[1].startswith("trial 1/1 (MPC): median yaw ") and "crashed" in lines[1]
+    run_mbrl(cfg, report=False)
+    assert capsys.readouterr().err == ""

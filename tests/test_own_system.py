@@ -128,7 +128,7 @@ def test_env_loop_rejects_what_it_cannot_plan_for():
     env.close()
 
 
-def test_pendulum_example_planner_and_mbrl_loop():
+def test_pendulum_example_planner_and_mbrl_loop(capsys):
     """The example's two parts: MPPI over the pendulum's dynamics function swings it up
     (random actions do not), and the MBRL loop on a Gymnasium vector env learns: its MPC
     trials return more than its random trial 0."""
@@ -137,6 +137,9 @@ def test_pendulum_example_planner_and_mbrl_loop():
     assert mppi > -250 and mppi > rand + 200, (mppi, rand)
     returns = np.array(ex["learn"](envs=3, trials=2, steps=100, seed=0))
     assert returns.shape == (3, 3)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("trial ")]
+    assert [ln.split(":")[0] for ln in lines] == ["trial 0/2", "trial 1/2", "trial 2/2"]
+    assert all("mean return" in ln for ln in lines)   # issue 31: a line per trial by default
     random_median, best_mpc = np.median(returns[0]), np.median(returns[1:], axis=1).max()
     assert best_mpc > random_median + 100, returns
 

@@ -245,7 +245,8 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
 
     if not ref_records:
         write_csv(layout.references, [])
-    run = run_mbrl(config, on_trial=on_trial, start=start, workers=resources.robot_workers,
+    run = run_mbrl(config, on_trial=on_trial, start=start, report=False,
+                   workers=resources.robot_workers,
                    threads=resources.threads)
     if run.worker_peak_rss_mib:
         info["robot_worker_peak_rss_mib"] = [round(m, 1) for m in run.worker_peak_rss_mib]

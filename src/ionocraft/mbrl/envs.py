@@ -23,6 +23,7 @@ model initialisation, as in the ionocraft's own loop.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -131,7 +132,7 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
                  planner_options: dict[str, Any] | None = None,
                  model: ModelConfig | None = None, train: TrainConfig | None = None,
                  seed: int = 0, on_trial: Callable[[EnvTrial], None] | None = None,
-                 ) -> EnvMBRLRun:
+                 report: bool = True) -> EnvMBRLRun:
     """Trial 0 (random actions) then ``n_trials`` MPC trials on every sub-env of ``env``.
 
     Args:
@@ -148,6 +149,8 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
             its training (default ``TrainConfig()``).
         seed: root of every random stream.
         on_trial: called with each finished :class:`EnvTrial` (progress, logging).
+        report: print one line per trial to stderr (mean return, terminated episodes,
+            planning and training time); ``False`` to stay quiet.
     """
     import gymnasium as gym
 
@@ -217,6 +220,11 @@ def run_env_mbrl(env: Any, reward: Reward, *, termination: Callable[[Any], Any] 
                     for old, nw in zip(run.data, new, strict=True)]
         res = EnvTrial(trial, ret, steps, term, plan_ms, train_s)
         run.trials.append(res)
+        if report:
+            print(f"trial {res.trial}/{n_trials}: mean return {np.mean(res.returns):.4g}, "
+                  f"terminated {int(np.sum(res.terminated))}/{len(res.returns)}, "
+                  f"plan {res.plan_ms:.1f} ms/step, train {res.train_s:.1f} s",
+                  file=sys.stderr, flush=True)
         if on_trial is not None:
             on_trial(res)
     return run

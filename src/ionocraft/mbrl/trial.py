@@ -3,6 +3,7 @@ record) and the whole run (:func:`run_mbrl`), read top to bottom."""
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -350,9 +351,19 @@ class RobotPool:
         self.close()
 
 
+def trial_line(res: TrialResult, n_trials: int, wall_s: float) -> str:
+    """``trial k/n: median yaw X deg/s (max Y), crashed Z/R, W s``, yaw rate |psi_end -
+    psi_0| / T over the trial's robots."""
+    yaw = np.array([float(r["yaw_rate_deg_s"]) for r in res.records])
+    crashed = sum(bool(r["crashed"]) for r in res.records)
+    what = "random actions" if res.trial == 0 else "MPC"
+    return (f"trial {res.trial}/{n_trials} ({what}): median yaw {np.median(yaw):.1f} deg/s "
+            f"(max {yaw.max():.1f}), crashed {crashed}/{len(yaw)}, {wall_s:.1f} s")
+
+
 def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], None] | None
              = None, start: MBRLRun | None = None, workers: int = 1,
-             threads: int | None = None) -> MBRLRun:
+             threads: int | None = None, report: bool = True) -> MBRLRun:
     """Trial 0 (random) then ``n_trials`` MPC trials, retraining after every trial.
 
     Args:
@@ -367,6 +378,8 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
             ``workers > 1`` needs the usual ``if __name__ == "__main__":`` guard.
         threads: the thread budget the workers share (default: the process's,
             :func:`~ionocraft.runtime.threads.requested_threads`).
+        report: print one line per trial to stderr (its median yaw rate, crashes and wall
+            time; :func:`trial_line`); ``False`` for callers with their own progress.
     """
     n_groups = len(robot_shards(config.n_robots, workers))  # checked before anything runs
     if n_groups > 1 and str(config.device) != "cpu":
@@ -381,8 +394,12 @@ def run_mbrl(config: MBRLConfig, *, on_trial: Callable[[TrialResult, MBRLRun], N
     pool = RobotPool(n_groups, threads) if n_groups > 1 else None
     try:
         for trial in range(done, config.n_trials + 1):
+            t0 = time.perf_counter()
             res = (run_trial(config, trial, run.data) if pool is None
                    else pool.run_trial(config, trial, run.data))
+            if report:
+                print(trial_line(res, config.n_trials, time.perf_counter() - t0),
+                      file=sys.stderr, flush=True)
             run.records.extend(res.records)
             run.flights.append(res.flights)
             drop = config.train.drop_final_transition
