@@ -268,7 +268,9 @@ def _run_time(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
 def sections() -> tuple[Section, ...]:
     """The report's sections, in order: the analytic ones, the MBRL ones
     (:mod:`~ionocraft.report.mbrl_section`), the yaw limit
-    (:mod:`~ionocraft.report.yaw_limit_section`), the run's time and memory."""
+    (:mod:`~ionocraft.report.yaw_limit_section`), the onboard students
+    (:mod:`~ionocraft.report.distill_section`), the run's time and memory."""
+    from ionocraft.report.distill_section import SECTION as DISTILL
     from ionocraft.report.mbrl_section import SECTIONS as MBRL
     from ionocraft.report.yaw_limit_section import SECTION as YAW_LIMIT
 
@@ -281,7 +283,7 @@ def sections() -> tuple[Section, ...]:
                 with_prefix("crash_claim/")),
         Section("Stabilised Lie bracket (bracket + attitude feedback)", _stabilised,
                 with_prefix("stabilised/")),
-        *MBRL, YAW_LIMIT,
+        *MBRL, YAW_LIMIT, DISTILL,
         Section("Run time and memory", _run_time, lambda res, out: True))
 
 
