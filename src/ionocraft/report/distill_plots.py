@@ -57,6 +57,12 @@ def plot_curves(units: Units, path: Path) -> Path:
                         ls=ls, marker="o", ms=3, color=f"C{j}", lw=1.8,
                         label=f"{'DAgger' if m == 'dagger' else 'BC'} {s}")
         ax.set_xscale("log")
+        ticks = sorted({p["labels"] for s in sizes(rs) for m in METHODS
+                        for p in curve_points(rs, m, s)})
+        if len(ticks) <= 6:                 # else (crashes shorten flights) the log ticks
+            ax.set_xticks(ticks, [f"{t / 1000:.3g}k" if t >= 1000 else f"{t:g}"
+                                  for t in ticks])
+            ax.minorticks_off()
         ax.set_title(f"{key[0]}, {key[1]} ({len(rs)} seed(s))", fontsize=9)
         ax.set_xlabel("teacher labels", fontsize=9)
         ax.set_ylabel("held-out median yaw (deg/s)", fontsize=9)

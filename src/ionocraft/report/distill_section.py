@@ -313,19 +313,18 @@ def distill_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) ->
     if not units:
         doc.add(Paragraph("*No distillation results with flights in this run.*"))
         return
-    first = next(iter(units.values()))[0]
-    teachers = ", ".join(f"`{t}` ({r[0]['planner']}{', oracle' if r[0].get('oracle') else ''}"
-                         f", preset `{r[0]['preset']}`, reward `{r[0]['reward']}`)"
-                         for t, r in {k[0]: v for k, v in units.items()}.items())
+    teachers = "; ".join(
+        f"`{t}` ({r['planner']}{', oracle' if r.get('oracle') else ''}, preset "
+        f"`{r['preset']}`, reward `{r['reward']}`: {r['n_train']} training and {r['n_test']} "
+        f"held-out robots, {r['max_steps']} control steps)"
+        for t, r in {k[0]: v[0] for k, v in units.items()}.items())
     doc.add(Paragraph(
-        f"Each teacher -- {teachers} -- was distilled into small networks "
-        "pi(IMU, last actions) -> four forces, by DAgger and by behavioural cloning (BC, "
-        "the same loop with the teacher always flying), each also quantised to int8. The "
-        f"teacher labels the states of {first['n_train']} training robots; every controller "
-        f"is then flown on {first['n_test']} held-out robots (their own inertia under "
-        "`variation`) from held-out start states, "
-        f"{first['max_steps']} control steps, under the preset's noise, the teacher on the "
-        "same start states and noise streams."))
+        f"Teachers: {teachers}. Each was distilled into small networks pi(IMU, last actions) "
+        "-> four forces, by DAgger and by behavioural cloning (BC, the same loop with the "
+        "teacher always flying), each student also quantised to int8. The teacher labels the "
+        "states its training robots visit; every controller is then flown on the held-out "
+        "robots (their own inertia under `variation`) from held-out start states under the "
+        "preset's noise, the teacher on the same start states and noise streams."))
     from ionocraft.report.distill_plots import plot_curves, plot_robots, plot_traces
 
     flat = summary_rows(units, res)
