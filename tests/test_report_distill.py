@@ -130,7 +130,7 @@ def test_figures_labels_and_costs(drawn):
     assert costs.rows[0][1].startswith("0 ")    # tracking: a law, no network
     assert [r[0] for r in costs.rows[1:]] == ["student 2x32 (DAgger or BC)",
                                               "student 2x64 (DAgger or BC)"]
-    assert costs.rows[1][1] == "1,568" and costs.rows[1][3] == f"{645e6 / 1568:,.0f}"
+    assert costs.rows[1][1] == "1,568" and costs.rows[1][3] == f"{322.5e6 / 1568:,.0f}"
     assert "ionocraft bench distill" in costs.caption
 
 

@@ -272,7 +272,7 @@ def _teacher_cost(c: dict[str, Any]) -> str:
 
 
 def _costs_table(doc: Document, units: Units, out: Path) -> None:
-    from ionocraft.distill.export import RANDOM_SHOOTING_MACS
+    from ionocraft.distill.export import RANDOM_SHOOTING_FLOPS, RANDOM_SHOOTING_MACS
 
     body, flat, seen = [], [], set[Any]()
     for (teacher, _), rs in units.items():
@@ -301,9 +301,11 @@ def _costs_table(doc: Document, units: Units, out: Path) -> None:
     if body:
         write_csv(out / "tables" / "distill_costs.csv", flat)
         doc.add(Table(["controller", "MACs per step", "weight bytes (float32)",
-                       "random shooting's multiplies / this", "weight bytes (int8)"], body,
-                      caption=f"Cost of one control step. Random shooting: "
-                              f"{RANDOM_SHOOTING_MACS:.3g} multiplies per step. The C "
+                       "random shooting's MACs / this", "weight bytes (int8)"], body,
+                      caption=f"Cost of one control step. Random shooting (the paper's "
+                              f"planner): {RANDOM_SHOOTING_MACS / 1e6:.4g} M multiply-"
+                              f"accumulates = {RANDOM_SHOOTING_FLOPS / 1e6:.4g} MFLOP per step "
+                              "(the ratio is the same in either unit). The C "
                               "function's measured time per call is on the performance page "
                               "(`ionocraft bench distill`)."))
 
