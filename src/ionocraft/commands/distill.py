@@ -7,9 +7,10 @@ The first form runs one distillation: the teacher's MBRL run (resumed if interru
 ``DIR/teacher``), DAgger and behavioural cloning for every student size, the held-out
 evaluation, then writes ``DIR/result.json`` (the rows, curves and costs of a ``reproduce``
 unit), the policies (``DIR/students/*.policy.safetensors``) and, for every final float32
-student and its int8 variant, the exports (``DIR/export/<name>/``: ONNX, C99 header and
-source), printing MACs per step, weight bytes, the exports' agreement with torch and the C
-function's time per call. Teachers are the packaged ``[[distill.teachers]]`` of
+student and its int8 variant, the exports (``DIR/export/<name>/``: the policy file, ONNX,
+and the C99 function ``ionocraft_policy`` in ``ionocraft_policy.h`` / ``.c``), printing
+MACs per step, weight bytes, the exports' agreement with torch and the C function's time
+per call. Teachers are the packaged ``[[distill.teachers]]`` of
 ``ionocraft reproduce`` (``--teacher list`` lists them); ``--set KEY=VALUE`` changes any key
 of :class:`ionocraft.distill.DistillConfig` (``teacher.*`` for the teacher's MBRL keys);
 ``--print-config`` prints the effective configuration. The second form exports a policy
@@ -82,7 +83,7 @@ def _export(policy_path: Path, out: Path, console: Any) -> dict[str, Any]:
     reports = {}
     for variant in ([pol] if pol.quantization != "none" else [pol, pol.quantized()]):
         tag = name if variant.quantization == "none" or name.endswith("int8") else name + "_int8"
-        rep = export_all(variant, out / tag, tag)
+        rep = export_all(variant, out / tag, "ionocraft_policy")   # the C function's name
         console.print(format_export_report(rep))
         reports[tag] = rep
     return reports
