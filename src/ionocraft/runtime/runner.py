@@ -25,13 +25,15 @@ def unit_progress(fraction: float, note: str = "") -> None:
     only logs.
     """
     unit = _current.get("unit")
-    key = unit.key if unit is not None else "?"
-    log.info("%s: %.0f %% %s", key, 100 * fraction, note)
+    if unit is None:       # outside the reproduction (e.g. ionocraft distill): no unit key
+        log.info("%.0f %% %s", 100 * fraction, note)
+    else:
+        log.info("%s: %.0f %% %s", unit.key, 100 * fraction, note)
     progress, task = _current.get("progress"), _current.get("task")
     if progress is None or unit is None:
         return
     progress.update(task, completed=_current["base"] + unit.cost * min(max(fraction, 0), 1),
-                    description=f"{_current['description']}: {key} {note}")
+                    description=f"{_current['description']}: {unit.key} {note}")
 
 
 def setup_logging(out: Path, verbose: bool = False) -> Path:
