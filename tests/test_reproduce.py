@@ -67,7 +67,8 @@ def test_packaged_config_and_quick_profile():
     assert distilled == {f"distill/{t}/{c}/seed{s}" for t in (
         "tracking_L20", "tracking_L10", "tracking_physical_L20", "tracking_physical_L10")
         for c in ("nominal", "variation") for s in range(3)} | {
-        f"distill/grey_box_L{w}/{c}/seed0" for w in (10, 20) for c in ("nominal", "variation")}
+        f"distill/grey_box_L{w}/{c}/seed0" for w in (10, 20) for c in ("nominal", "variation")
+    } | {"distill/tracking_clock_L20/variation/seed0"}
     assert {k for k in keys if k.startswith("mbrl/learning_curve/")} == {
         f"mbrl/learning_curve/{c}/seed{s}" for c in ("nominal", "variation") for s in range(3)}
     three_seeds = {f"mbrl/{run}/{c}/seed{s}" for run in ("full_state", "grey_box",
