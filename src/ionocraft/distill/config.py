@@ -121,15 +121,10 @@ class DistillConfig:
         """From a plain dict (TOML / JSON): unknown keys and bad values are a
         :class:`~ionocraft.runtime.config.ConfigError` naming the key; ``teacher`` is an
         MBRL table (:meth:`ionocraft.mbrl.MBRLConfig.from_dict`)."""
+        from ionocraft.runtime.config import check_table
         from ionocraft.runtime.config import from_dict as typed_from_dict
 
-        if not isinstance(d, dict):
-            raise ConfigError(f"distill config: expected a table, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"unknown distill config key(s) {unknown}; known: {sorted(known)}")
-        d = dict(d)
+        d = check_table(d, cls, "distill config")
         teacher = MBRLConfig.from_dict(d.pop("teacher", {}))
         if "hidden" in d:
             d["hidden"] = _tuples(d["hidden"])

@@ -3,7 +3,7 @@ and :class:`PlannerConfig`, each checked when made."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -381,16 +381,10 @@ class MBRLConfig:
         (:func:`ionocraft.runtime.config.from_dict`): unknown keys, wrong types and bad
         values are a ``ConfigError`` naming the key. Partial ``model`` / ``train`` tables
         are merged onto the chosen ``profile``'s defaults."""
-        from ionocraft.runtime.config import ConfigError
+        from ionocraft.runtime.config import ConfigError, check_table
         from ionocraft.runtime.config import from_dict as typed_from_dict
 
-        if not isinstance(d, dict):
-            raise ConfigError(f"MBRL config: expected a table, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"unknown MBRL config key(s) {unknown}; known: {sorted(known)}")
-        d = dict(d)
+        d = check_table(d, cls, "MBRL config")
         profile = d.get("profile", "published")
         if not isinstance(profile, str):
             raise ConfigError(f"profile: expected a string, got {profile!r}")

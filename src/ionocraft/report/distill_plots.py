@@ -32,14 +32,21 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def _panels(n: int, max_cols: int, row_in: float, extra_in: float) -> tuple[Any, Any]:
+    """A figure 10 in wide with n panels in rows of at most ``max_cols`` (the unused ones
+    hidden), ``row_in`` inches per row plus ``extra_in`` for the legend."""
+    ncol = min(max_cols, n)
+    nrow = -(-n // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(10, row_in * nrow + extra_in), squeeze=False,
+                             layout="constrained")
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, axes
+
+
 def plot_curves(units: Units, path: Path) -> Path:
     keys = list(units)
-    ncol = min(3, len(keys))
-    nrow = -(-len(keys) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(10, 3.2 * nrow + 0.9), squeeze=False,
-                             layout="constrained")
-    for ax in axes.flat[len(keys):]:
-        ax.set_visible(False)
+    fig, axes = _panels(len(keys), 3, 3.2, 0.9)
     for ax, key in zip(axes.flat, keys, strict=False):
         rs = units[key]
         t_med = float(np.median([np.median([f[YAW_RATE] for f in flights(r, "teacher")])
@@ -80,12 +87,7 @@ def largest(rs: list[dict[str, Any]], method: str = "dagger") -> str | None:
 
 def plot_robots(units: Units, path: Path) -> Path:
     keys = [k for k in units if largest(units[k])]
-    ncol = min(4, len(keys))
-    nrow = -(-len(keys) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(10, 2.9 * nrow + 0.7), squeeze=False,
-                             layout="constrained")
-    for ax in axes.flat[len(keys):]:
-        ax.set_visible(False)
+    fig, axes = _panels(len(keys), 4, 2.9, 0.7)
     for ax, key in zip(axes.flat, keys, strict=False):
         rs, name = units[key], largest(units[key])
         assert name is not None

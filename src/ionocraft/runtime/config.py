@@ -228,6 +228,19 @@ def _np_bool() -> type:
         return bool
 
 
+def check_table(d: Any, cls: type, what: str) -> dict[str, Any]:
+    """``d`` is a table (dict) whose keys are all fields of dataclass ``cls``; else a
+    :class:`ConfigError` naming ``what``, the unknown keys and the known ones. Returns a
+    copy of ``d``."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"{what}: expected a table, got {type(d).__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ConfigError(f"unknown {what} key(s) {unknown}; known: {sorted(known)}")
+    return dict(d)
+
+
 def check_fields(obj: Any, prefix: str = "") -> None:
     """:func:`check_value` for every field of dataclass instance ``obj`` (keys named
     ``prefix.field``)."""
