@@ -531,3 +531,16 @@ def test_run_mbrl_prints_a_line_per_trial_by_default(capsys):
     assert lines[1].startswith("trial 1/1 (MPC): median yaw ") and "crashed" in lines[1]
     run_mbrl(cfg, report=False)
     assert capsys.readouterr().err == ""
+
+
+def test_mbrl_console_prints_each_reference_once_with_its_label():
+    """Issue 31: a reference flown over several trials is one labelled line, not one
+    unlabelled line per trial."""
+    from ionocraft.commands.mbrl import reference_line
+
+    summary = [{"controller": "hover", "trial": t, "n": 4, "median": m, "max": m + 1,
+                "crash_rate": c} for t, m, c in ((1, 2.0, 0.0), (2, 4.0, 0.5), (3, 3.0, 0.0))]
+    line = reference_line(summary)
+    assert line == ("reference hover (trials 1-3, 12 flights): median yaw rate 3.00 deg/s "
+                    "(trial medians 2.00-4.00), max 5.00, crash rate 17%")
+    assert reference_line(summary[:1]).startswith("reference hover (trial 1, 4 flights)")

@@ -344,14 +344,28 @@ def _progress_printer(console: Any) -> Callable[[str, dict[str, Any]], None]:
                           "done; --restart to start over)")
             return
         if event == "reference":
-            for s in info["summary"]:
-                console.print(f"reference {s['controller']:>22s}: median yaw rate "
-                              f"{s['median']:6.2f} deg/s, max {s['max']:6.2f}, crash rate "
-                              f"{s['crash_rate']:.0%}")
+            console.print(reference_line(info["summary"]))
             return
         console.print(_trial_table(info))
 
     return progress
+
+
+def reference_line(summary: list[dict[str, Any]]) -> str:
+    """One labelled line for a reference's flights over its trials (issue 31: once, not once
+    per trial): the median of the trials' median yaw rates and their range, the largest
+    rate, the crash rate over all flights."""
+    import numpy as np
+
+    med = np.array([s["median"] for s in summary])
+    trials = sorted(int(s["trial"]) for s in summary)
+    n = int(sum(s["n"] for s in summary))
+    crash = sum(s["crash_rate"] * s["n"] for s in summary) / max(n, 1)
+    span = f"trial {trials[0]}" if len(trials) == 1 else f"trials {trials[0]}-{trials[-1]}"
+    spread = "" if len(trials) == 1 else f" (trial medians {med.min():.2f}-{med.max():.2f})"
+    return (f"reference {summary[0]['controller']} ({span}, {n} flights): median yaw rate "
+            f"{np.median(med):.2f} deg/s{spread}, max {max(s['max'] for s in summary):.2f}, "
+            f"crash rate {crash:.0%}")
 
 
 def _trial_table(info: dict[str, Any]) -> Any:
