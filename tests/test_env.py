@@ -171,3 +171,23 @@ def test_sliding_reward_in_env():
     env.reset(seed=0, options={"state": start})
     _, r, *_ = env.step(np.full(4, PAPER.hover_force_N))
     assert r == pytest.approx(0.3)
+
+
+def test_native_and_sync_vector_envs_draw_differently_from_one_seed_as_documented():
+    """docs/simulator.md: one generator for all robots (native) against one per sub-env
+    seeded s + i (Gymnasium's SyncVectorEnv): reproducible each, different from each other."""
+    import gymnasium as gym
+
+    def first(mode):
+        envs = gym.make_vec("ionocraft/Ionocraft-v0", num_envs=3, vectorization_mode=mode,
+                            variation=True)
+        obs, _ = envs.reset(seed=7)
+        envs.close()
+        return np.asarray(obs)
+
+    native, sync = first("vector_entry_point"), first("sync")
+    np.testing.assert_array_equal(native, first("vector_entry_point"))
+    np.testing.assert_array_equal(sync, first("sync"))
+    assert not np.allclose(native, sync)
+    single = gym.make("ionocraft/Ionocraft-v0", variation=True)
+    np.testing.assert_array_equal(single.reset(seed=8)[0], sync[1])   # sub-env 1: seed 7 + 1
