@@ -190,3 +190,29 @@ def test_fit_model_cli(tmp_path, rng):
         assert main(["fit-model", str(imu), "--profile", "full_state", "--epochs", "1",
                      "--out", str(tmp_path / "m2")]) == 2
     assert "needs the states X, Y, Z" in err.getvalue() and str(imu) in err.getvalue()
+
+
+def test_fit_model_reads_an_mbrl_runs_own_flights(tmp_path):
+    """Issue 31: an MBRL run's flights/trial_K.npz is read as one flight log per robot (the
+    finite states up to each robot's stop), so fit-model takes the run's data as it is."""
+    from ionocraft.experiments.mbrl import run_experiment
+    from ionocraft.mbrl import MBRLConfig
+    from ionocraft.models.logs import fit_flight_logs, read_flight_logs
+    from ionocraft.runs import RunLayout, load_flights
+
+    cfg = MBRLConfig.from_dict({"n_robots": 2, "n_trials": 1, "max_steps": 40,
+                                "planner": {"n_candidates": 8, "horizon": 2},
+                                "train": {"epochs": 1}})
+    out = run_experiment(cfg, tmp_path / "run", references=[])
+    path = RunLayout(out).trial_flights(0)
+    logs = read_flight_logs(path)
+    fl = load_flights(path)
+    assert len(logs) == 2
+    for j, lg in enumerate(logs):
+        n = int(fl.valid_steps()[j])
+        np.testing.assert_array_equal(lg.states, fl.states[j, : n + 1])
+        np.testing.assert_array_equal(lg.actions, fl.actions[j, :n])
+        assert lg.dt_s == fl.control_dt_s and str(lg.path).endswith(f"[robot {j}]")
+    fit = fit_flight_logs([path, RunLayout(out).trial_flights(1)], horizons=(1, 5),
+                          train_overrides={"epochs": 1})
+    assert len(fit.report["logs"]) == 4

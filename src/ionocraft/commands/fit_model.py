@@ -1,7 +1,8 @@
 """``ionocraft fit-model LOG [LOG ...] --out DIR``: learn a dynamics model from flight logs.
 
 Each LOG is one flight in the flight-log schema (a ``.csv`` or ``.npz``; see
-:mod:`ionocraft.models.logs`; ``ionocraft demo`` writes one). The oldest 80 % of every log
+:mod:`ionocraft.models.logs`; ``ionocraft demo`` writes one), or an MBRL run's flights file
+(``<run>/flights/trial_K.npz``, ``ref_*.npz``: one log per robot). The oldest 80 % of every log
 train one probabilistic model of the chosen profile (default ``published``: psi, theta, phi
 and the body rates plus the four forces in, their changes out); the newest 20 % of every log
 is held out and scored with open-loop k-step rollouts (the model's own predictions fed back
@@ -29,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     from ionocraft.models.train import PROFILES
 
     p = sub.add_parser(NAME, help=HELP, description=__doc__)
-    p.add_argument("logs", nargs="+", metavar="LOG", help="flight-log files (.csv / .npz)")
+    p.add_argument("logs", nargs="+", metavar="LOG",
+                   help="flight-log files (.csv / .npz), or an MBRL run's flights/*.npz")
     p.add_argument("--out", default="results/fit_model", help="output folder")
     p.add_argument("--profile", default="published", choices=sorted(PROFILES),
                    help="model/training profile")

@@ -29,6 +29,8 @@ order, ``actions`` (T, 4), ``dt_s`` (scalar), ``units`` (16,) strings -- the uni
 ``mm/s`` are converted); optionally ``t_s`` (T + 1,).
 
 :func:`load_flight_log` reads either into :class:`~ionocraft.models.Transitions`;
+:func:`read_flight_logs` also reads an MBRL run's own flights files (``flights/*.npz``:
+one log per robot, :func:`read_run_flights`), so ``ionocraft fit-model`` takes them as they are.
 :func:`read_flight_log` keeps the flight (:class:`FlightLog`); :func:`write_flight_log`
 writes one (``ionocraft demo`` writes its ``flight.csv`` with it). Every problem raises
 :class:`FlightLogError` naming the file, and the column or row where there is one -- also a
@@ -56,7 +58,12 @@ from ionocraft.models.logs.fit import (
     fit_flight_logs,
     multistep_errors,
 )
-from ionocraft.models.logs.readers import load_flight_log, read_flight_log
+from ionocraft.models.logs.readers import (
+    load_flight_log,
+    read_flight_log,
+    read_flight_logs,
+    read_run_flights,
+)
 from ionocraft.models.logs.schema import (
     ACTION_NAMES,
     ACTION_UNIT,
@@ -73,4 +80,5 @@ from ionocraft.models.logs.writer import write_flight_log
 __all__ = ["ACTION_NAMES", "ACTION_UNIT", "CSV_COLUMNS", "DEFAULT_HORIZONS", "DT_TOLERANCE",
            "OPTIONAL_STATES", "PLAUSIBLE", "SCHEMA_VERSION", "STATE_GROUPS", "STATE_UNITS",
            "FlightLog", "FlightLogError", "LogFit", "fit_flight_logs", "load_flight_log",
-           "multistep_errors", "read_flight_log", "write_flight_log"]
+           "multistep_errors", "read_flight_log", "read_flight_logs", "read_run_flights",
+           "write_flight_log"]

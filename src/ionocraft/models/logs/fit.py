@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ionocraft.models.data import Transitions
-from ionocraft.models.logs.readers import read_flight_log
+from ionocraft.models.logs.readers import read_flight_logs
 from ionocraft.models.logs.schema import SCHEMA_VERSION, FlightLog
 from ionocraft.params import N_STATES, STATE_NAMES
 from ionocraft.seeding import torch_seeded
@@ -134,7 +134,7 @@ def fit_flight_logs(paths: Sequence[str | Path], *, profile: str = "published",
     model, train = get_profile(profile)
     model = dataclasses.replace(model, **(model_overrides or {}))
     train = dataclasses.replace(train, **{**(train_overrides or {}), "holdout": 0.0})
-    logs = [read_flight_log(p) for p in paths]
+    logs = [lg for p in paths for lg in read_flight_logs(p)]
     dt = logs[0].dt_s
     for lg in logs[1:]:
         if abs(lg.dt_s - dt) > 1e-6 * dt:

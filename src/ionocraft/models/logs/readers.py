@@ -211,6 +211,60 @@ def read_flight_log(path: str | Path) -> FlightLog:
     raise _err(path, f"unknown flight-log format {path.suffix!r}; use .csv or .npz")
 
 
+RUN_FLIGHT_KEYS = ("states", "actions", "steps", "choices")
+"""Arrays that mark an MBRL run's flights file (``flights/trial_K.npz``, ``ref_*.npz``:
+:meth:`ionocraft.rollout.Rollout.to_arrays`), which holds R robots' flights at once."""
+
+
+def is_run_flights(path: str | Path) -> bool:
+    """Whether ``path`` is an ``.npz`` of an MBRL run's flights (:data:`RUN_FLIGHT_KEYS`, no
+    ``units``) rather than one flight log."""
+    p = Path(path)
+    if p.suffix.lower() != ".npz" or not p.is_file():
+        return False
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return set(RUN_FLIGHT_KEYS) <= set(z.files) and "units" not in z.files
+    except (OSError, ValueError, EOFError):
+        return False
+
+
+def read_run_flights(path: str | Path) -> list[FlightLog]:
+    """An MBRL run's flights file as one :class:`FlightLog` per robot that flew at least one
+    step (its finite states up to its stop; simulator units already, SI), each named
+    ``<file>[robot j]``."""
+    import zipfile
+
+    from ionocraft.rollout import Rollout
+
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            fl = Rollout.from_arrays({k: z[k] for k in z.files})
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise _err(p, f"not a readable run flights file ({exc})") from None
+    logs = []
+    steps = fl.valid_steps()
+    for j in range(fl.n_robots):
+        n = int(steps[j])
+        if n < 1:
+            continue
+        t = np.arange(n + 1, dtype=np.float64) * float(fl.control_dt_s)
+        logs.append(FlightLog(fl.states[j, : n + 1].copy(), fl.actions[j, :n].copy(),
+                              float(fl.control_dt_s), t, Path(f"{p}[robot {j}]")))
+    if not logs:
+        raise _err(p, "no robot in this run flights file flew a step")
+    return logs
+
+
+def read_flight_logs(path: str | Path) -> list[FlightLog]:
+    """The flight logs in one file: a flight-log ``.csv`` / ``.npz`` (one), or an MBRL
+    run's flights ``.npz`` (one per robot, :func:`read_run_flights`)."""
+    if is_run_flights(path):
+        return read_run_flights(path)
+    return [read_flight_log(path)]
+
+
 def load_flight_log(path: str | Path, *, drop_final: bool = False) -> Transitions:
     """The transitions of one flight-log file (``.csv`` or ``.npz``, see the module doc).
 
