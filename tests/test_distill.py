@@ -301,3 +301,74 @@ def test_student_is_an_mbrl_reference_with_its_own_flight_file(tmp_path):
     run_experiment(cfg, out, references=[kind], reference_trials=1, resume=True)  # accepted
     with pytest.raises(ValueError, match="student=PATH"):
         run_experiment(cfg, tmp_path / "bad", references=["studnet"])
+
+
+def _tampered(tmp_path, change, quantized=False):
+    from safetensors.numpy import save
+
+    pol = _policy()
+    pol = pol.quantized() if quantized else pol
+    meta = pol.describe()
+    tensors = {k: np.ascontiguousarray(v) for k, v in pol.tensors().items()}
+    change(meta, tensors)
+    path = tmp_path / "bad.policy.safetensors"
+    path.write_bytes(save(tensors, metadata={"ionocraft": json.dumps(meta)}))
+    return path
+
+
+@pytest.mark.parametrize("change, quantized, message", [
+    (lambda m, t: m.update(activation="relu"), False, "activation is 'relu'"),
+    (lambda m, t: m.update(hidden=[8, 9]), False, "implies float32"),
+    (lambda m, t: m.update(last_actions=2.7), False, "last_actions must be an integer"),
+    (lambda m, t: m.update(control_dt_s=-5), False, "control_dt_s must be"),
+    (lambda m, t: t.update(extra=np.zeros(2, np.float32)), False, "does not name: \\['extra'\\]"),
+    (lambda m, t: t.update({"layers.0.weight": t["layers.0.weight"].astype(np.float64)}), False,
+     "is float64"),
+    (lambda m, t: t.update({"layers.0.weight_q": t["layers.0.weight_q"].astype(np.int16)}), True,
+     "is int16"),
+    (lambda m, t: t.update({"layers.0.weight_scale": t["layers.0.weight_scale"][:1]}), True,
+     r"\(1,\)"),
+    (lambda m, t: m.update(macs_per_step=1), False, "macs_per_step is 1"),
+])
+def test_a_tampered_policy_file_is_refused_naming_the_problem(tmp_path, change, quantized,
+                                                              message):
+    from ionocraft.distill import PolicyFileError
+
+    path = _tampered(tmp_path, change, quantized)
+    with pytest.raises(PolicyFileError, match=message) as err:
+        StudentPolicy.load(path)
+    assert "bad.policy.safetensors" in str(err.value)
+
+
+def test_a_student_made_for_another_robot_is_refused_or_warned(tmp_path):
+    import gymnasium as gym
+
+    from ionocraft.distill.agent import StudentAgent, student_reference
+    from ionocraft.mbrl.references import is_student
+
+    paper = _policy()
+    paper.provenance["preset"] = "paper"
+    with pytest.warns(UserWarning, match="distilled on preset 'paper'; the env flies 'physical'"):
+        StudentAgent(paper, gym.make("ionocraft/Ionocraft-v0", preset="physical"))
+    strong = StudentPolicy(paper.weights, paper.biases, paper.obs_mean, paper.obs_std,
+                           last_actions=2, scale=ActionScale(0.0, 5e-3), control_dt_s=0.01)
+    path = strong.save(tmp_path / "p.policy.safetensors")
+    with pytest.raises(ValueError, match=r"not inside the run \(paper\)'s .* clipped"):
+        student_reference(f"student={path}", MBRLConfig(), 1)
+    slow = StudentPolicy(paper.weights, paper.biases, paper.obs_mean, paper.obs_std,
+                         last_actions=2, scale=SCALE, control_dt_s=0.02)
+    with pytest.raises(ValueError, match="steps every 0.02 s, the env every 0.01 s"):
+        StudentAgent(slow, gym.make("ionocraft/Ionocraft-v0"))
+    ok = paper.save(tmp_path / "ok.policy.safetensors")
+    assert student_reference(f"student={ok}", MBRLConfig(), 1).policy.hidden == (8, 8)
+    assert not is_student("student= ") and is_student(f"student={ok}")
+
+
+def test_two_students_with_one_file_name_are_refused_as_references(tmp_path):
+    from ionocraft.experiments.mbrl import run_experiment
+
+    a = _policy().save((tmp_path / "a").mkdir() or tmp_path / "a" / "x.policy.safetensors")
+    b = _policy(seed=1).save((tmp_path / "b").mkdir() or tmp_path / "b" / "x.policy.safetensors")
+    with pytest.raises(ValueError, match="two students with one file name"):
+        run_experiment(MBRLConfig(n_robots=1), tmp_path / "run",
+                       references=[f"student={a}", f"student={b}"])

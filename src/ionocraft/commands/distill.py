@@ -7,7 +7,7 @@ The first form runs one distillation: the teacher's MBRL run (resumed if interru
 ``DIR/teacher``), DAgger and behavioural cloning for every student size, the held-out
 evaluation, then writes ``DIR/result.json`` (the rows, curves and costs of a ``reproduce``
 unit), the policies (``DIR/students/*.policy.safetensors``) and, for every final float32
-student and its int8 variant, the exports (``DIR/export/<name>/``: the policy file, ONNX,
+DAgger student and its int8 variant, the exports (``DIR/export/<name>/``: the policy file, ONNX,
 and the C99 function ``ionocraft_policy`` in ``ionocraft_policy.h`` / ``.c``), printing
 MACs per step, weight bytes, the exports' agreement with torch and the C function's time
 per call. Teachers are the packaged ``[[distill.teachers]]`` of

@@ -44,6 +44,7 @@ class StudentAgent:
         if getattr(base, "actuation", "force") != "force":
             raise ValueError(f"a student gives thruster forces; make the env with "
                              f"actuation='force' (it has {base.actuation!r})")
+        check_robot(policy, base.params, (base._command_low, base._command_high), "the env")
         self.policy, self.env = policy, base
         self.ctrl = StudentController(policy, 1, base.params.hover_force_N)
         self._index = np.zeros(1, dtype=np.int64)
@@ -65,15 +66,39 @@ def reference_or_student(kind: str, config: Any, trial: int, batch: Any) -> Any:
     from ionocraft.mbrl.references import is_student, reference_controller
 
     if is_student(kind):
-        return student_reference(kind, len(batch), config.params.hover_force_N)
+        return student_reference(kind, config, len(batch))
     return reference_controller(kind, config, trial, batch)
 
 
-def student_reference(kind: str, n_robots: int, hover_force_N: float) -> StudentController:
-    """The controller of reference ``student=PATH`` (the policy file is read and checked)."""
+def check_robot(policy: StudentPolicy, params: Any, force_range_N: Any, where: str) -> None:
+    """Refuse a student that cannot fly here as it was trained: its control step must be
+    ``where``'s and its forces inside ``where``'s range (else they would be clipped and its
+    memory of applied actions would no longer hold what was applied). A student distilled on
+    another preset (its provenance says which) flies with a warning: a transfer experiment."""
+    import warnings
+
+    lo, hi = (float(f) for f in force_range_N)
+    if abs(policy.control_dt_s - params.control_dt_s) > 1e-12:
+        raise ValueError(f"the student steps every {policy.control_dt_s:g} s, {where} every "
+                         f"{params.control_dt_s:g} s")
+    s = policy.scale
+    if not (lo - 1e-12 <= s.low_N and s.high_N <= hi + 1e-12):
+        raise ValueError(f"the student's force range ({s.low_N:g}, {s.high_N:g}) N is not "
+                         f"inside {where}'s ({lo:g}, {hi:g}) N: its forces would be clipped")
+    preset = policy.provenance.get("preset")
+    if preset is not None and preset != params.name:
+        warnings.warn(f"the student was distilled on preset {preset!r}; {where} flies "
+                      f"{params.name!r}", UserWarning, stacklevel=3)
+
+
+def student_reference(kind: str, config: Any, n_robots: int) -> StudentController:
+    """The controller of reference ``student=PATH`` (the policy file is read and checked
+    against the run's control step and the thrusters' range, :func:`check_robot`)."""
     from ionocraft.mbrl.references import STUDENT_PREFIX
 
     path = Path(kind[len(STUDENT_PREFIX):])
-    ctrl = StudentController(StudentPolicy.load(path), n_robots, hover_force_N,
+    policy = StudentPolicy.load(path)
+    check_robot(policy, config.params, (0.0, config.params.max_force_N),
+                f"the run ({config.preset})")
+    return StudentController(policy, n_robots, config.params.hover_force_N,
                              name=f"student:{path.name.removesuffix('.safetensors')}")
-    return ctrl

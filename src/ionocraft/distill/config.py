@@ -47,8 +47,10 @@ class DistillConfig:
     iteration, beta_0 = 1). methods: ``dagger`` and/or ``bc``. epochs, batch_size, lr,
     weight_decay: the student's training (Adam on the mean squared error of the normalised
     actions, from scratch each iteration). eval_trial: the trial index whose start states
-    and noise streams the held-out evaluation uses (the teacher's run uses 0..n_trials-1,
-    DAgger iteration i uses ``100 + i``)."""
+    and noise streams the held-out evaluation uses (the teacher's run uses 0..n_trials,
+    DAgger iteration i uses ``100 + i``). The student of size ``hidden[j]`` is initialised
+    and shuffled from stream j (the same for DAgger and BC), so a size's student depends on
+    its place in ``hidden``: keep the list to reproduce a result."""
 
     teacher: MBRLConfig = field(default_factory=_default_teacher)
     n_train: int = 10
@@ -95,6 +97,9 @@ class DistillConfig:
         check_number("lr", self.lr, 0, 10.0, lo_open=True)
         check_number("weight_decay", self.weight_decay, 0, 1e3)
         check_number("eval_trial", self.eval_trial, 0, 2**31 - 1, integer=True)
+        if self.teacher.n_trials >= 100:
+            raise ConfigError(f"teacher.n_trials: {self.teacher.n_trials} trials would reuse "
+                              "the start states of DAgger's trials 100 + i; use fewer than 100")
         if self.eval_trial < self.teacher.n_trials + 1 or 100 <= self.eval_trial < (
                 100 + self.iterations):
             raise ConfigError(f"eval_trial: {self.eval_trial} is a trial the teacher's run or "

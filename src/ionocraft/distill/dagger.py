@@ -147,12 +147,13 @@ def distill(config: DistillConfig, *, model: Any = None,
     """
     t0 = time.perf_counter()
     s = _Setup(config, model)
-    t_teacher = time.perf_counter()
+    t_setup = time.perf_counter()
     teacher_eval = s.fly(s.teacher(config.eval_trial, s.test), s.test, config.eval_trial)
     out = Distillation(config, teacher_eval,
                        teacher_macs=teacher_macs(
                            teacher_controller(s.tc, s.model, config.eval_trial), s.model))
-    out.timing["teacher_run_s"] = t_teacher - t0
+    out.timing["setup_s"] = t_setup - t0          # the teacher's model (its MBRL run)
+    out.timing["teacher_eval_s"] = time.perf_counter() - t_setup
     if progress is not None:
         progress("teacher", {"summary": summary(teacher_eval)})
     solo: dict[int, Data] = {}          # teacher-only flights per iteration (shared)

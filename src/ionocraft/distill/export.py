@@ -49,8 +49,8 @@ from ionocraft.distill.c_code import (
 )
 from ionocraft.distill.student import StudentPolicy
 
-__all__ = ["RANDOM_SHOOTING_FLOPS", "RANDOM_SHOOTING_MACS", "CompileError", "CompilerNotFound",
-           "ForceNet",
+__all__ = ["EXPORT_TOLERANCE", "RANDOM_SHOOTING_FLOPS", "RANDOM_SHOOTING_MACS", "CompileError",
+           "CompilerNotFound", "ExportMismatch", "ForceNet",
            "build_harness", "c_forces", "c_source", "compile_and_time", "export_all",
            "export_onnx", "find_compiler", "format_export_report", "onnx_forces",
            "sample_observations", "torch_forces", "write_c"]
@@ -147,14 +147,26 @@ def _diff(a: NDArray[Any], ref: NDArray[Any], span: float) -> dict[str, float]:
     return {"max_abs_N": d, "max_rel_range": d / span}
 
 
+EXPORT_TOLERANCE = 1e-5
+"""Largest |dF| / (F_hi - F_lo) an export may differ from torch by (float32 rounding is
+~1e-7)."""
+
+
+class ExportMismatch(RuntimeError):
+    """An exported policy (ONNX or C) does not give torch's forces."""
+
+
 def export_all(policy: StudentPolicy, folder: str | Path, name: str = "ionocraft_policy", *,
                states: int = CHECK_STATES, calls: int = 200_000) -> dict[str, Any]:
     """Write ``<name>.policy.safetensors``, ``<name>.onnx``, ``<name>.h``, ``<name>.c`` into
     ``folder``; check onnxruntime and the C function against torch (:func:`torch_forces`) on
     ``states`` observations (:func:`sample_observations`) and time the C function.
 
-    Differences are max |dF| in N and relative to the force range, |dF| / (F_hi - F_lo).
-    Without a C compiler the ``c`` entry holds ``{"error": "<why>"}`` and the rest is done.
+    Differences are max |dF| in N and relative to the force range, |dF| / (F_hi - F_lo);
+    an export whose difference exceeds :data:`EXPORT_TOLERANCE` of the force range raises
+    :class:`ExportMismatch` (naming the file), so a bad export is never left looking like a
+    good one. Without a C compiler the ``c`` entry holds ``{"error": "<why>"}`` and the rest
+    is done.
     """
     d = Path(folder)
     d.mkdir(parents=True, exist_ok=True)
@@ -181,6 +193,12 @@ def export_all(policy: StudentPolicy, folder: str | Path, name: str = "ionocraft
         report["c"] = {**c_diff, **compile_and_time(policy, build, calls=calls, name=name)}
     except CompilerNotFound as exc:
         report["c"] = {"error": f"no C compiler: {exc}"}
+    for key, path in (("onnx", files["onnx"]), ("c", files["source"])):
+        rel = report[key].get("max_rel_range")
+        if rel is not None and not rel <= EXPORT_TOLERANCE:
+            raise ExportMismatch(f"{path}: gives forces {rel:.3g} of the force range away "
+                                 f"from torch's on {states} states (tolerance "
+                                 f"{EXPORT_TOLERANCE:g})")
     return report
 
 

@@ -331,7 +331,8 @@ class StudentPolicy:
         try:
             meta = _metadata(blob)
             tensors = load(blob)
-        except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        except (SafetensorError, OSError, ValueError, RuntimeError, AttributeError,
+                IndexError, UnicodeDecodeError) as exc:
             raise PolicyFileError(p, f"not a readable safetensors policy file: {exc}") from None
         return _from_file(p, meta, tensors)
 
@@ -342,34 +343,86 @@ def _metadata(blob: bytes) -> dict[str, Any]:
         raise ValueError("file shorter than a safetensors header")
     n = int.from_bytes(blob[:8], "little")
     header = json.loads(blob[8:8 + n].decode("utf-8"))
-    meta = json.loads(header.get("__metadata__", {}).get("ionocraft", "null"))
-    if not isinstance(meta, dict):
+    md = header.get("__metadata__") if isinstance(header, dict) else None
+    if not isinstance(md, dict) or not isinstance(md.get("ionocraft"), str):
         raise ValueError("no 'ionocraft' description in the metadata")
+    meta = json.loads(md["ionocraft"])
+    if not isinstance(meta, dict):
+        raise ValueError("the 'ionocraft' description is not a JSON object")
     return meta
 
 
-def _from_file(p: Path, meta: dict[str, Any], t: dict[str, NDArray[Any]]) -> StudentPolicy:
+def _check_description(p: Path, meta: dict[str, Any]) -> None:
+    """The description's own entries: format, version, the network kind, sizes and scalars
+    of the right types and ranges (each problem a :class:`PolicyFileError` naming the key)."""
     if meta.get("format") != FORMAT:
         raise PolicyFileError(p, f"not an ionocraft onboard policy (format {meta.get('format')!r})")
     if meta.get("version") != VERSION:
         raise PolicyFileError(p, f"format version {meta.get('version')!r}; this ionocraft "
                                  f"reads version {VERSION}")
+    for key, want in (("activation", "tanh"), ("output", "tanh")):
+        if meta.get(key) != want:
+            raise PolicyFileError(p, f"{key} is {meta.get(key)!r}; this ionocraft flies "
+                                     f"{want!r} networks only")
+    if meta.get("quantization") not in QUANTIZATIONS:
+        raise PolicyFileError(p, f"quantization is {meta.get('quantization')!r}; one of "
+                                 f"{QUANTIZATIONS}")
+    k, hidden = meta.get("last_actions"), meta.get("hidden")
+    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+        raise PolicyFileError(p, f"last_actions must be an integer >= 0, got {k!r}")
+    if not isinstance(hidden, list) or not hidden or not all(
+            isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden):
+        raise PolicyFileError(p, f"hidden must be a list of widths >= 1, got {hidden!r}")
+    dt = meta.get("control_dt_s")
+    if not isinstance(dt, int | float) or not np.isfinite(dt) or dt <= 0:
+        raise PolicyFileError(p, f"control_dt_s must be a finite time > 0, got {dt!r}")
+
+
+def _tensor(p: Path, t: dict[str, NDArray[Any]], name: str, dtype: Any,
+            shape: tuple[int, ...]) -> NDArray[Any]:
+    """Tensor ``name``, of exactly ``dtype`` and ``shape`` (else a PolicyFileError)."""
+    if name not in t:
+        raise PolicyFileError(p, f"missing tensor {name!r}")
+    a = t[name]
+    if a.dtype != np.dtype(dtype) or a.shape != shape:
+        raise PolicyFileError(p, f"tensor {name!r} is {a.dtype} {a.shape}, the description "
+                                 f"implies {np.dtype(dtype)} {shape}")
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
+        raise PolicyFileError(p, f"tensor {name!r} holds non-finite values")
+    return a
+
+
+def _from_file(p: Path, meta: dict[str, Any], t: dict[str, NDArray[Any]]) -> StudentPolicy:
+    """A policy from a file's description and tensors, every tensor's presence, dtype and
+    shape checked against the description, no tensor left over."""
+    _check_description(p, meta)
+    quant, k = meta["quantization"], int(meta["last_actions"])
+    sizes = [5 + N_ACTIONS * k, *meta["hidden"], N_ACTIONS]
+    ws, qs, ss, bs = [], [], [], []
+    seen = {"obs_mean", "obs_std"}
+    for j, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        if quant == "none":
+            ws.append(_tensor(p, t, f"layers.{j}.weight", np.float32, (n_out, n_in)))
+            seen.add(f"layers.{j}.weight")
+        else:
+            q = _tensor(p, t, f"layers.{j}.weight_q", np.int8, (n_out, n_in))
+            sc = _tensor(p, t, f"layers.{j}.weight_scale", np.float32, (n_out,))
+            if not (sc > 0).all():
+                raise PolicyFileError(p, f"tensor 'layers.{j}.weight_scale' must be > 0")
+            qs.append(q)
+            ss.append(sc)
+            ws.append(q.astype(np.float32) * sc[:, None])
+            seen |= {f"layers.{j}.weight_q", f"layers.{j}.weight_scale"}
+        bs.append(_tensor(p, t, f"layers.{j}.bias", np.float32, (n_out,)))
+        seen.add(f"layers.{j}.bias")
+    extra = sorted(set(t) - seen)
+    if extra:
+        raise PolicyFileError(p, f"tensors the description does not name: {extra}")
     try:
-        quant = meta["quantization"]
-        n_layers = len(meta["hidden"]) + 1
-        ws, qs, ss, bs = [], [], [], []
-        for j in range(n_layers):
-            if quant == "none":
-                ws.append(t[f"layers.{j}.weight"])
-            else:
-                q, s = t[f"layers.{j}.weight_q"], t[f"layers.{j}.weight_scale"]
-                qs.append(q)
-                ss.append(s)
-                ws.append(q.astype(np.float32) * s[:, None])
-            bs.append(t[f"layers.{j}.bias"])
         lo, hi = meta["force_range_N"]
-        pol = StudentPolicy(ws, bs, t["obs_mean"], t["obs_std"],
-                            last_actions=int(meta["last_actions"]), scale=ActionScale(lo, hi),
+        pol = StudentPolicy(ws, bs, _tensor(p, t, "obs_mean", np.float32, (sizes[0],)),
+                            _tensor(p, t, "obs_std", np.float32, (sizes[0],)),
+                            last_actions=k, scale=ActionScale(lo, hi),
                             control_dt_s=float(meta["control_dt_s"]), quantization=quant,
                             weight_q=qs or None, weight_scale=ss or None,
                             provenance=meta.get("provenance", {}))
@@ -379,4 +432,8 @@ def _from_file(p: Path, meta: dict[str, Any], t: dict[str, NDArray[Any]]) -> Stu
         raise PolicyFileError(p, f"does not describe a valid student: {exc}") from None
     if list(pol.observation_names) != list(meta.get("observation", [])):
         raise PolicyFileError(p, "its observation names do not match its last_actions")
+    for key, value in (("macs_per_step", pol.macs_per_step()),
+                       ("weight_bytes", pol.weight_bytes())):
+        if meta.get(key) != value:
+            raise PolicyFileError(p, f"{key} is {meta.get(key)!r}, its tensors give {value}")
     return pol

@@ -140,6 +140,10 @@ def run_experiment(config: MBRLConfig, out: str | Path, *,
                          "or student=PATH (a distilled policy file)")
     if len(set(references)) != len(references):
         raise ConfigError(f"references: repeated names in {list(references)}")
+    names = [Path(r.partition("=")[2]).name for r in references if r.startswith("student=")]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"references: two students with one file name in {names}; their "
+                          "flights would share flights/ref_student_<file name>.npz")
     for key, value in (("reference_trials", reference_trials), ("oracle_trials",
                                                                  oracle_trials)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)

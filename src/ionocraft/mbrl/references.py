@@ -73,8 +73,8 @@ reference controller."""
 
 def is_student(kind: str) -> bool:
     """``student=PATH`` with a non-empty PATH."""
-    return isinstance(kind, str) and kind.startswith(STUDENT_PREFIX) and len(kind) > len(
-        STUDENT_PREFIX)
+    return isinstance(kind, str) and kind.startswith(STUDENT_PREFIX) and bool(
+        kind[len(STUDENT_PREFIX):].strip())
 
 
 def is_reference(kind: str) -> bool:
