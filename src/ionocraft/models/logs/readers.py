@@ -219,14 +219,19 @@ RUN_FLIGHT_KEYS = ("states", "actions", "steps", "choices")
 def is_run_flights(path: str | Path) -> bool:
     """Whether ``path`` is an ``.npz`` of an MBRL run's flights (:data:`RUN_FLIGHT_KEYS`, no
     ``units``) rather than one flight log."""
+    import zipfile
+
     p = Path(path)
     if p.suffix.lower() != ".npz" or not p.is_file():
         return False
     try:
-        with np.load(p, allow_pickle=False) as z:
-            return set(RUN_FLIGHT_KEYS) <= set(z.files) and "units" not in z.files
-    except (OSError, ValueError, EOFError):
+        z = np.load(p, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return False     # the flight-log reader names what is wrong with it
+    if not isinstance(z, np.lib.npyio.NpzFile):
         return False
+    with z:
+        return set(RUN_FLIGHT_KEYS) <= set(z.files) and "units" not in z.files
 
 
 def read_run_flights(path: str | Path) -> list[FlightLog]:
