@@ -191,3 +191,32 @@ def test_native_and_sync_vector_envs_draw_differently_from_one_seed_as_documente
     assert not np.allclose(native, sync)
     single = gym.make("ionocraft/Ionocraft-v0", variation=True)
     np.testing.assert_array_equal(single.reset(seed=8)[0], sync[1])   # sub-env 1: seed 7 + 1
+
+
+def test_sb3_vec_env_adapter_resets_in_the_same_step_and_trains_ppo():
+    """Issue 31: the batched env as an SB3 VecEnv (same-step autoreset, terminal_observation,
+    TimeLimit.truncated), with SB3's conventions by default; PPO trains on it."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from ionocraft.env.sb3 import IonocraftSB3VecEnv
+
+    venv = IonocraftSB3VecEnv(num_envs=3, max_steps=5)
+    assert venv.action_space.dtype == np.float32 and venv.action_space.high.max() == 1.0
+    venv.seed(4)
+    obs = venv.reset()
+    assert obs.shape == (3, 12) and obs.dtype == np.float32
+    venv.seed(4)
+    np.testing.assert_array_equal(venv.reset(), obs)                  # seeded through seed()
+    for _ in range(5):
+        obs, rewards, dones, infos = venv.step(np.zeros((3, 4), np.float32))
+    assert dones.all() and rewards.dtype == np.float32
+    assert all(info["TimeLimit.truncated"] for info in infos)
+    for i, info in enumerate(infos):
+        assert info["terminal_observation"].shape == (12,)
+        assert not np.allclose(info["terminal_observation"], obs[i])   # obs: the new start
+    np.testing.assert_array_equal(venv.env._steps, 0)
+    obs, _, dones, _ = venv.step(np.zeros((3, 4), np.float32))         # a real step, not a reset
+    assert not dones.any() and np.all(venv.env._steps == 1)
+    PPO("MlpPolicy", IonocraftSB3VecEnv(num_envs=4, max_steps=20), n_steps=16, batch_size=32,
+        n_epochs=1, seed=0, device="cpu").learn(64)
