@@ -94,7 +94,9 @@ class IonocraftSB3VecEnv(VecEnv):
     def _indices(self, indices: Any) -> Sequence[int]:
         if indices is None:
             return range(self.num_envs)
-        return [int(indices)] if np.isscalar(indices) else [int(i) for i in indices]
+        if isinstance(indices, int | np.integer):
+            return [int(indices)]
+        return [int(i) for i in indices]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         """The batched env's attribute, once per index (one env holds all robots)."""
