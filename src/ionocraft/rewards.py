@@ -13,6 +13,10 @@ reward (...). They run unchanged on NumPy arrays and torch tensors.
   that any step outside the window pays more than any yaw a horizon can gain. Summed over a
   planning horizon, sum_t psi_t = H psi_0 + sum_t (H - t + 1) (psi_t - psi_(t-1)): the same
   for every candidate but for the (early-weighted) yaw gained.
+* ``heading`` (commanded-heading tasks, :mod:`ionocraft.heading`): r = -|wrap(psi - psi*)|
+  inside the window, the same minus the ``progress`` barrier outside; wrap() maps to
+  [-pi, pi), psi* (rad) is the reward's ``target_rad``, set by the controller at every control
+  step (:class:`HeadingReward`; ``get_reward`` gives a new one per call, target 0).
 
 A window reward takes its window as ``NAME@DEG`` (``"progress@20"``: eta = 20 deg; ``"sliding_sq"``
 alone: the default 10 deg).
@@ -80,6 +84,46 @@ def progress_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD) -> 
     return _where(inside, psi, psi - PROGRESS_PENALTY * (1.0 + (big - eta_rad) / eta_rad))
 
 
+def wrap_angle(a: Any) -> Any:
+    """Angles (rad) wrapped to [-pi, pi): (a + pi) mod 2 pi - pi (NumPy, torch, floats)."""
+    if hasattr(a, "new_tensor"):  # torch
+        import torch
+
+        return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+    import numpy as np
+
+    return np.mod(np.asarray(a) + math.pi, 2 * math.pi) - math.pi
+
+
+def heading_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD,
+                   target_rad: float = 0.0) -> Any:
+    """-|wrap(psi - psi*)| inside |phi|, |theta| < eta; the same minus the ``progress``
+    barrier P (1 + (max(|theta|, |phi|) - eta) / eta) outside (rad)."""
+    psi, theta, phi = x[..., PSI], x[..., THETA], x[..., PHI]
+    err = -abs(wrap_angle(psi - target_rad))
+    big = _where(abs(theta) > abs(phi), abs(theta), abs(phi))
+    inside = big < eta_rad
+    return _where(inside, err, err - PROGRESS_PENALTY * (1.0 + (big - eta_rad) / eta_rad))
+
+
+class HeadingReward:
+    """:func:`heading_reward` with a settable target: ``target_rad`` (rad, one value for
+    every robot a plan covers: the robots of a flight share one command and one clock) is
+    what a heading controller sets before each plan."""
+
+    def __init__(self, eta_rad: float = DEFAULT_ETA_RAD, target_rad: float = 0.0) -> None:
+        self.eta_rad = float(eta_rad)
+        self.target_rad = float(target_rad)
+        self.__name__ = "heading"
+
+    def __call__(self, x: Any, u: Any = None) -> Any:
+        return heading_reward(x, u, self.eta_rad, self.target_rad)
+
+    def __repr__(self) -> str:
+        return (f"HeadingReward(eta {math.degrees(self.eta_rad):g} deg, target "
+                f"{math.degrees(self.target_rad):g} deg)")
+
+
 def yaw_reward(x: Any, u: Any = None) -> Any:
     """|psi|."""
     return abs(x[..., PSI])
@@ -87,8 +131,8 @@ def yaw_reward(x: Any, u: Any = None) -> Any:
 
 REWARDS: dict[str, Reward] = {"sliding_sq": sliding_sq_reward, "sliding": sliding_mode_reward,
                               "naive": naive_reward, "yaw": yaw_reward,
-                              "progress": progress_reward}
-WINDOW_REWARDS = ("sliding_sq", "sliding", "progress")
+                              "progress": progress_reward, "heading": heading_reward}
+WINDOW_REWARDS = ("sliding_sq", "sliding", "progress", "heading")
 """Rewards with an attitude window eta, set by ``NAME@DEG``."""
 _WINDOWED: dict[str, Callable[..., Any]] = {k: REWARDS[k] for k in WINDOW_REWARDS}
 
@@ -127,10 +171,13 @@ def reward_window_deg(reward: str) -> float | None:
 
 def get_reward(reward: str | Reward) -> Reward:
     """A reward function by name (a key of :data:`REWARDS`, or ``NAME@DEG`` for a window
-    reward of :data:`WINDOW_REWARDS` with window DEG degrees) or the callable itself."""
+    reward of :data:`WINDOW_REWARDS` with window DEG degrees) or the callable itself;
+    ``heading`` gives a new :class:`HeadingReward` (target 0) per call."""
     if callable(reward):
         return reward
     name, deg = parse_reward(reward)
+    if name == "heading":  # stateful: a new one per call
+        return HeadingReward(DEFAULT_ETA_RAD if deg is None else math.radians(deg))
     if deg is None:
         return REWARDS[name]
     return functools.partial(_WINDOWED[name], eta_rad=math.radians(deg))

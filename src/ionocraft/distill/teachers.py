@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from ionocraft.mbrl.config import MBRLConfig
-from ionocraft.mbrl.controllers import Controller, PlannerController, make_planner
+from ionocraft.mbrl.controllers import Controller, planner_controller
 from ionocraft.mbrl.streams import ACTION_STREAM, build_robots
 from ionocraft.seeding import torch_generator
 
@@ -50,7 +50,7 @@ def teacher_controller(config: MBRLConfig, model: Any, trial: int) -> Controller
     """The configured planner over ``model`` for all of the run's robots, with ``trial``'s
     action streams."""
     gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in range(config.n_robots)]
-    return PlannerController(make_planner(config, model, gens))
+    return planner_controller(config, model, gens)
 
 
 def teacher_macs(controller: Controller, model: Any) -> int | None:

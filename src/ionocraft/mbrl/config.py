@@ -27,12 +27,12 @@ PLANNER_NAMES = tuple(PLANNERS)
 PLANNING_DTYPES = ("float32", "bfloat16")
 """Precisions of the planning forward pass (``MBRLConfig.planning_dtype``)."""
 DEFAULT_CANDIDATES = {"random": 500, "constrained": 500, "cem": 100, "mppi": 500, "pattern": 0,
-                      "tracking": 0}
+                      "tracking": 0, "heading_tracking": 0}
 """Candidates per iteration when a :class:`PlannerConfig` names none (CEM: 5 iterations x
 100, about random shooting's 500 per step; pattern: 0, its P phases x scales); Python, config
 files and the CLI all use these."""
 SAMPLE_FREE = {"pattern": "takes its candidates from its pattern's phases x scales",
-               "tracking": "samples nothing"}
+               "tracking": "samples nothing", "heading_tracking": "samples nothing"}
 """Planners that draw no candidates (n_candidates must be 0); they also take the preset."""
 
 # --------------------------------------------------------------------------- configuration
@@ -187,6 +187,7 @@ class MBRLConfig:
     planning_dtype: str = "float32"
     refly_jump_deg: float | None = None
     refly_attempts: int = 10
+    heading: str | None = None
 
     LIMITS = {"n_robots": 100_000, "n_trials": 10_000, "max_steps": 10_000_000,
               "refly_attempts": 1_000, "seed": 2**63 - 1, "noise_std": 10.0,
@@ -245,6 +246,7 @@ class MBRLConfig:
         if self.refly_jump_deg is None:
             object.__setattr__(self, "refly_jump_deg", 5.0 if self.preset == "paper" else 0.0)
         check_number("refly_jump_deg", self.refly_jump_deg, 0, lim["refly_jump_deg"])
+        self._check_heading()
         if self.planning_dtype not in PLANNING_DTYPES:
             raise ConfigError(f"planning_dtype: must be one of {', '.join(PLANNING_DTYPES)}, "
                               f"got {self.planning_dtype!r}")
@@ -253,6 +255,29 @@ class MBRLConfig:
                 dev == "cuda" and sep and index.isascii() and index.isdigit())):
             raise ConfigError(f"device: must be 'cpu', 'cuda' or 'cuda:N', got "
                               f"{self.device!r}")
+
+    def _check_heading(self) -> None:
+        """A heading command parses, and comes with the heading reward (and only then)."""
+        from ionocraft.heading.commands import HeadingCommand
+        from ionocraft.rewards import parse_reward
+        from ionocraft.runtime.config import ConfigError
+
+        is_heading = parse_reward(self.reward)[0] == "heading"
+        if self.heading is None:
+            if is_heading:
+                raise ConfigError("reward: the heading reward needs a command; set heading "
+                                  "(e.g. heading = 'step:90')")
+            return
+        if not isinstance(self.heading, str):
+            raise ConfigError(f"heading: expected a command string such as 'step:90', got "
+                              f"{self.heading!r}")
+        try:
+            HeadingCommand.parse(self.heading)
+        except ValueError as exc:
+            raise ConfigError(f"heading: {exc}") from None
+        if not is_heading:
+            raise ConfigError(f"heading: a heading command is flown with the heading reward; "
+                              f"set reward = 'heading@DEG' (got {self.reward!r})")
 
     def _check_model_and_training(self) -> None:
         """The network's sizes and log-variance bounds, and the training settings."""
@@ -371,8 +396,11 @@ class MBRLConfig:
                 "ionocraft mbrl --memory-limit-gb; 0 = no check)")
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain values; ``heading`` only when set (a yaw-task run's dict is as before)."""
         d = asdict(self)
         d["model"] = self.model.to_dict()
+        if d["heading"] is None:
+            del d["heading"]
         return d
 
     @classmethod

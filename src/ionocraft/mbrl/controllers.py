@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -141,6 +141,19 @@ def primitive_set(name: str = "published") -> dict[str, Sequence[float]]:
     except KeyError:
         raise ValueError(f"unknown primitive set {name!r}; choose from "
                          f"{sorted(PRIMITIVE_SETS)}") from None
+
+
+def planner_controller(config: MBRLConfig, model: Any,
+                       generators: Sequence[torch.Generator]) -> Controller:
+    """The configured planner as a controller: a :class:`PlannerController`, or for a
+    heading task (``config.heading``) a :class:`~ionocraft.heading.HeadingController`."""
+    planner = make_planner(config, model, generators)
+    if config.heading is None:
+        return PlannerController(planner)
+    from ionocraft.heading.controller import HeadingController
+
+    return cast(Controller, HeadingController(planner, config.heading,
+                                              config.params.control_dt_s))
 
 
 def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Generator]) -> Any:

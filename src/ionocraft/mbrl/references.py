@@ -13,7 +13,7 @@ from ionocraft.mbrl.controllers import (
     OpenLoopController,
     PlannerController,
     RandomController,
-    make_planner,
+    planner_controller,
 )
 from ionocraft.mbrl.streams import ACTION_STREAM, NOISE_STREAM, build_robots, initial_state_batch
 from ionocraft.mbrl.trial import Flights, fly_robots
@@ -54,8 +54,8 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
         return OpenLoopController(lb, len(batch), "lie_bracket")
     if kind == "oracle":
         gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in ids]
-        return PlannerController(make_planner(config.with_(oracle=True),
-                                              TrueDynamics(params, batch), gens))
+        return planner_controller(config.with_(oracle=True), TrueDynamics(params, batch),
+                                  gens)
     if kind == "level":
         gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in ids]
         return PlannerController(RandomShooting(
@@ -101,6 +101,10 @@ def run_reference(kind: str, config: MBRLConfig, trials: Sequence[int] = (1,), *
         fl = fly_robots(ctrl, params, batch, x0, rngs if noise else None, config.max_steps,
                  noise_std=None if noise else 0.0)
         m = fl.metrics(config.max_steps)
+        if config.heading is not None:
+            from ionocraft.heading.metrics import record_columns
+
+            m.update(record_columns(fl, config.heading))
         for j in range(config.n_robots):
             rec: dict[str, Any] = {"condition": config.condition, "seed": config.seed,
                                    "trial": trial, "robot": j,

@@ -15,10 +15,9 @@ from numpy.typing import NDArray
 from ionocraft.mbrl.config import MBRLConfig
 from ionocraft.mbrl.controllers import (
     Controller,
-    PlannerController,
     RandomController,
     SubsetController,
-    make_planner,
+    planner_controller,
 )
 from ionocraft.mbrl.streams import (
     ACTION_STREAM,
@@ -94,7 +93,7 @@ def _trial_controller(config: MBRLConfig, trial: int, ids: Sequence[int], model:
                                          for r, a in zip(ids, attempts, strict=True)])
     gens = [torch_generator(config.seed, r, trial, ACTION_STREAM, a)
             for r, a in zip(ids, attempts, strict=True)]
-    return PlannerController(make_planner(config, model, gens))
+    return planner_controller(config, model, gens)
 
 
 def fly_trial(config: MBRLConfig, trial: int, ids: Sequence[int], batch: RobotBatch,
@@ -169,6 +168,10 @@ def run_trial(config: MBRLConfig, trial: int, data: Sequence[Transitions],
     extra: dict[str, NDArray[np.float64]] = {}
     flights, reflown = fly_trial(config, trial, ids, batch, model, record=extra)
     metrics = flights.metrics(config.max_steps)
+    if config.heading is not None:
+        from ionocraft.heading.metrics import record_columns
+
+        metrics.update(record_columns(flights, config.heading))
     dt = params.control_dt_s
     drop = config.train.drop_final_transition
     new = [Transitions.from_rollout(flights, j, drop) for j in range(len(ids))]
