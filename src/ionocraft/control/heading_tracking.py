@@ -67,15 +67,16 @@ class HeadingTracking(PatternTracking):
                  low: ArrayLike = 0.0, high: ArrayLike = 0.75e-3,
                  rng: int | Sequence[torch.Generator] = 0,
                  device: str | torch.device = "cpu") -> None:
-        super().__init__(model, reward, window_deg=window_deg, authority=authority,
+        super().__init__(model, "progress@20", window_deg=window_deg, authority=authority,
                          natural_frequency_rad_s=natural_frequency_rad_s, damping=damping,
                          identify=identify, pattern=pattern, collective=collective,
                          phase="state", preset=preset, horizon=horizon, low=low, high=high,
                          rng=rng, device=device)
-        self.reward = get_reward(reward)
-        if not isinstance(self.reward, HeadingReward):
+        heading = get_reward(reward)
+        if not isinstance(heading, HeadingReward):
             raise ValueError(f"heading tracking needs the heading reward ('heading@DEG'), got "
                              f"{reward!r}")
+        self.reward: HeadingReward = heading
         if not 0.0 < float(heading_gain) < np.inf:
             raise ValueError(f"heading_gain must be > 0, got {heading_gain}")
         self.heading_gain = float(heading_gain)
@@ -99,6 +100,7 @@ class HeadingTracking(PatternTracking):
         mean = np.stack([m_a, m_b, m_a, m_b], -1)
         self._loop_mean, self._loop_diff = mean, f - mean
         self._loop_ref = self._ref[s:s + p]
+        assert self._torques is not None
         self._loop_tau = self._torques[s:s + p]
 
     def scale(self, x: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -15,7 +15,8 @@ every phase and amplitude). :data:`PLANNERS` also names the controller
 :class:`~ionocraft.control.tracking.PatternTracking` (no sampling: the limit pattern tracked by
 PD, each robot's torque gains identified from its model) and its heading variant
 :class:`~ionocraft.control.heading_tracking.HeadingTracking` (the loop's direction and size
-set by the heading error), which plan through the same interface. The rollout models live in :mod:`ionocraft.models`: the learned ones,
+set by the heading error), which plan through the same interface. The rollout models live
+in :mod:`ionocraft.models`: the learned ones,
 :mod:`~ionocraft.models.oracle` (true-dynamics rollouts) and :mod:`~ionocraft.models.function`
 (your own system's dynamics function as a model: random shooting, CEM and MPPI take their
 state and action sizes from the model, so they plan for any system).
@@ -59,8 +60,8 @@ class Planner(Protocol):
     ): ...
 
 
-from ionocraft.control.tracking import PatternTracking  # noqa: E402
 from ionocraft.control.heading_tracking import HeadingTracking  # noqa: E402
+from ionocraft.control.tracking import PatternTracking  # noqa: E402
 from ionocraft.planners.cem import CEM  # noqa: E402
 from ionocraft.planners.constrained import ConstrainedShooting  # noqa: E402
 from ionocraft.planners.mppi import MPPI  # noqa: E402
