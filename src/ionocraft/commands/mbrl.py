@@ -152,6 +152,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "10 deg; sliding: the text's |psi|; progress: signed yaw with the "
                         "window as a barrier); a window reward takes its window as NAME@DEG, "
                         "e.g. progress@20")
+    p.add_argument("--heading", dest=_dest("heading"), default=None, metavar="SPEC",
+                   help="fly a commanded heading instead of the yaw task (sets heading; with "
+                        "--reward heading@DEG): step:90, staircase:45/2, ramp:19.6 (deg/s), "
+                        "sine:30/4, hold; @T0 delays it (ionocraft.heading)")
     p.add_argument("--oracle", dest=_dest("oracle"), action="store_const", const=True,
                    default=None, help="plan with the true simulator instead of a learned "
                                       "model (sets oracle)")

@@ -59,6 +59,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--feedback", type=float, metavar="W_N",
                    help="natural frequency (rad/s) of the noisy flights' PD tracking "
                         "(default 4 for paper, 40 for physical)")
+    p.add_argument("--turns", type=float, nargs="+", metavar="DEG",
+                   help="also the fastest turns of these angles inside each window "
+                        "(ionocraft.heading.fastest_turn: the limit pattern from rest, braked "
+                        "at 5 deg; noise-free and in --turn-flights noisy flights)")
+    p.add_argument("--turn-flights", type=int, default=20, metavar="N",
+                   help="noisy flights per turn with --turns (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON only (with the patterns)")
     p.set_defaults(func=run)
@@ -117,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--window must be in [{MIN_WINDOW_DEG:g}, 90) degrees, got {w}")
     if args.noise_flights < 0:
         raise ValueError(f"--noise-flights must be >= 0, got {args.noise_flights}")
+    if args.turns and (any(not 0 < a <= 360 for a in args.turns) or args.turn_flights < 1):
+        raise ValueError(f"--turns must be in (0, 360] degrees and --turn-flights >= 1, got "
+                         f"{args.turns}, {args.turn_flights}")
     t0 = time.perf_counter()
     with _bar(args) as progress:
         rows = yaw_limit_rows(args.preset, tuple(args.window), tuple(args.collective),
@@ -125,10 +134,12 @@ def run(args: argparse.Namespace) -> int:
                               starts=args.starts, maxiter=args.maxiter,
                               force_range=args.force_range, authority=args.authority,
                               feedback_rad_s=args.feedback, progress=progress)
+    turns = _turns(args, rows) if args.turns else []
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps({"preset": args.preset, "seed": args.seed, "wall_s": wall,
-                          "rows": rows}, indent=2))
+                          "rows": rows, **({"fastest_turns": turns} if turns else {})},
+                         indent=2))
         return 0
     from rich.console import Console
     from rich.table import Table
@@ -164,5 +175,39 @@ def run(args: argparse.Namespace) -> int:
         for note in r["notes"]:
             print(f"note (L={r['window_deg']:g}, {r['collective']}, {r['enforce']}): {note}",
                   file=sys.stderr)
+    if turns:
+        con.print(_turn_table(turns))
     con.print(f"total wall time {wall:.0f} s")
     return 0
+
+
+def _turns(args: argparse.Namespace, rows: list[Any]) -> list[dict[str, Any]]:
+    """:func:`~ionocraft.heading.fastest_turn` on each row's pattern (progress on stderr)."""
+    from ionocraft.heading.fastest import fastest_turn
+
+    out = []
+    for r in rows:
+        print(f"fastest turns, L={r['window_deg']:g} deg, {r['collective']}, {r['enforce']}: "
+              f"{', '.join(f'{a:g}' for a in args.turns)} deg ...", file=sys.stderr)
+        out.append(fastest_turn(args.preset, r["window_deg"], turns_deg=tuple(args.turns),
+                                n_flights=args.turn_flights, seed=args.seed, limit=r))
+    return out
+
+
+def _turn_table(turns: list[dict[str, Any]]) -> Any:
+    from rich.table import Table
+
+    t = Table(title="fastest turns: time to within 5 deg (s), the limit pattern from rest, "
+                    "braked at 5 deg")
+    for name in ("L deg", "turn deg", "ideal s", "noise-free s", "overshoot deg",
+                 "max angle deg", "noisy median s (10-90 %)", "reached", "crashes"):
+        t.add_column(name)
+    for f in turns:
+        for row in f["turns"]:
+            t.add_row(f"{f['window_deg']:g}", f"{row['turn_deg']:g}", f"{row['ideal_s']:.2f}",
+                      f"{row['noise_free_s']:.2f}", f"{row['noise_free_overshoot_deg']:.1f}",
+                      f"{row['noise_free_max_attitude_deg']:.1f}",
+                      f"{row['noisy_median_s']:.2f} ({row['noisy_p10_s']:.2f}-"
+                      f"{row['noisy_p90_s']:.2f})",
+                      f"{row['noisy_reached']}/{f['n_flights']}", f"{row['noisy_crashes']}")
+    return t

@@ -99,6 +99,7 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                           {"config": c, "planners": pc.planners, "horizons": pc.horizons},
                           cost=cost))
     units += _distill_units(cfg) if cfg.beyond else []
+    units += _heading_units(cfg) if cfg.beyond else []
     m = cfg.mbrl
     for run in m.runs:
         if run.beyond and not cfg.beyond:
@@ -114,6 +115,18 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                                   {"config": c, "references": refs,
                                    "reference_trials": m.reference_trials}, cost=cost))
     return units
+
+
+def _heading_units(cfg: ReproduceConfig) -> list[Unit]:
+    """``heading_fastest/<preset>/L<window>``: the fastest-turn yardstick."""
+    hd = cfg.heading
+    return [Unit(f"heading_fastest/{preset}/L{w:g}",
+                 "ionocraft.experiments.units:heading_fastest_unit",
+                 {"preset": preset, "window_deg": float(w),
+                  "turns_deg": [float(t) for t in hd.turns_deg],
+                  "noise_flights": hd.noise_flights, "seed": cfg.seed},
+                 cost=1.0 + hd.noise_flights / 40)
+            for preset in hd.presets for w in hd.windows_deg]
 
 
 def _distill_units(cfg: ReproduceConfig) -> list[Unit]:

@@ -130,6 +130,30 @@ class YawLimitConfig:
             raise ConfigError(f"yaw_limit.noise_flights must be >= 0, got {self.noise_flights}")
 
 
+@dataclass(frozen=True)
+class HeadingFastestConfig:
+    """The fastest-turn yardstick (:func:`ionocraft.heading.fastest_turn`, beyond the paper):
+    one unit per preset x window; each turn of ``turns_deg`` flown without noise and in
+    ``noise_flights`` noisy flights."""
+
+    presets: list[str] = field(default_factory=lambda: ["paper", "physical"])
+    windows_deg: list[float] = field(default_factory=lambda: [10.0, 20.0])
+    turns_deg: list[float] = field(default_factory=lambda: [90.0, 180.0])
+    noise_flights: int = 20
+
+    def __post_init__(self) -> None:
+        from ionocraft.runtime.config import check_number
+
+        _check_presets(self.presets, "heading.presets")
+        if not self.windows_deg or any(not 0 < w < 90 for w in self.windows_deg):
+            raise ConfigError(f"heading.windows_deg must be in (0, 90) degrees, got "
+                              f"{self.windows_deg}")
+        if not self.turns_deg or any(not 0 < t <= 360 for t in self.turns_deg):
+            raise ConfigError(f"heading.turns_deg must be in (0, 360] degrees, got "
+                              f"{self.turns_deg}")
+        check_number("heading.noise_flights", self.noise_flights, 1, 100_000, integer=True)
+
+
 def _mbrl_dict(data: dict[str, Any], where: str) -> dict[str, Any]:
     """``data`` validated as an :class:`ionocraft.mbrl.MBRLConfig`, as a plain dict; errors
     become ConfigError prefixed with ``where``."""
@@ -334,6 +358,7 @@ class ReproduceConfig:
     mbrl: MBRLSection = field(default_factory=MBRLSection)
     planner_ceiling: PlannerCeilingConfig = field(default_factory=PlannerCeilingConfig)
     distill: DistillSection = field(default_factory=DistillSection)
+    heading: HeadingFastestConfig = field(default_factory=HeadingFastestConfig)
     quick: dict[str, Any] = field(default_factory=dict)
 
 

@@ -82,6 +82,16 @@ def yaw_limit_unit(preset: str, window_deg: float, collective: str, enforce: str
     return dict(row)
 
 
+def heading_fastest_unit(preset: str, window_deg: float, turns_deg: list[float],
+                         noise_flights: int, seed: int, workdir: Path) -> dict[str, Any]:
+    """The fastest turn inside a window (:func:`ionocraft.heading.fastest_turn`): per turn
+    the noise-free and noisy times to within 5 deg, with the noise-free heading traces."""
+    from ionocraft.heading.fastest import fastest_turn
+
+    return fastest_turn(preset, window_deg, turns_deg=tuple(turns_deg),
+                        n_flights=noise_flights, seed=seed, traces=True)
+
+
 TIMING_FIELDS = ("plan_ms", "train_s")
 """Wall-clock fields of the MBRL records: kept in the run folder's CSVs, left out of unit
 results so that those depend only on the configuration (local == Ray == resumed)."""

@@ -100,11 +100,15 @@ def limit_pattern_result(preset: str, window_deg: float) -> Any:
 
 def fastest_turn(preset: str, window_deg: float, *, turns_deg: tuple[float, ...] = TURNS_DEG,
                  n_flights: int = 20, seed: int = 0, duration_s: float = 10.0,
-                 limit: Any = None) -> dict[str, Any]:
+                 limit: Any = None, traces: bool = False) -> dict[str, Any]:
     """The yardstick for one preset and window: per turn, the noise-free flight's t_tol,
     overshoot and largest angle, the ideal t_tol from the limit, and under noise the median
     and 10/90 % of t_tol over ``n_flights`` flights, how many reached tol, the crashes and
-    the median overshoot. ``limit``: a :class:`YawLimitResult` to use (default: computed)."""
+    the median overshoot. ``limit``: a :class:`YawLimitResult` or its row (a dict with the
+    pattern, :func:`~ionocraft.control.yaw_limit.yaw_limit_rows`) to use (default: computed).
+    ``traces``: also the heading (deg, turned to the positive direction) at every control
+    step of the noise-free flight and of the first three noisy ones, up to 2 s past the
+    noise-free t_tol (``trace_deg``, ``noisy_traces_deg``; ``trace_dt_s``)."""
     from ionocraft.control.yaw_limit import fly_schedule
     from ionocraft.robots import RobotBatch
     from ionocraft.rollout import rollout
@@ -113,6 +117,17 @@ def fastest_turn(preset: str, window_deg: float, *, turns_deg: tuple[float, ...]
 
     params = get_preset(preset)
     res = limit if limit is not None else limit_pattern_result(preset, window_deg)
+    if isinstance(res, dict):                       # a yaw-limit row (``yaw_limit_rows``)
+        from types import SimpleNamespace
+
+        from ionocraft.control.periodic import PeriodicPattern
+
+        p = res["pattern"]
+        res = SimpleNamespace(pattern=PeriodicPattern(np.asarray(p["startup_N"]),
+                                                      np.asarray(p["period_N"]),
+                                                      p["control_dt_s"]),
+                              yaw_rate_deg_s=res["yaw_rate_deg_s"],
+                              orbit_yaw_rate_deg_s=res["orbit_yaw_rate_deg_s"])
     pattern = res.pattern
     steps = int(round(duration_s / params.control_dt_s))
     nominal = fly_schedule(params, pattern.schedule(steps))["ctrl"]
@@ -137,11 +152,20 @@ def fastest_turn(preset: str, window_deg: float, *, turns_deg: tuple[float, ...]
             flight = rollout(ctl, sim, np.zeros((n, 12)), steps)
             m = flight_metrics(flight, cmd)
             t = m["time_to_tol_s"]
+            psi = sign * np.degrees(flight.states[:, :, PSI])
             if not noisy:
+                end = (int(round((t[0] + 2.0) / params.control_dt_s)) + 1 if np.isfinite(t[0])
+                       else steps + 1)
+                if traces:
+                    row["trace_deg"] = np.round(psi[0, :end], 3).tolist()
+                    row["trace_dt_s"] = params.control_dt_s
                 row.update(noise_free_s=float(t[0]), noise_free_overshoot_deg=float(
                     m["overshoot_deg"][0]), noise_free_max_attitude_deg=float(
                     m["max_attitude_deg"][0]))
                 continue
+            if traces:
+                row["noisy_traces_deg"] = [[None if not np.isfinite(v) else round(float(v), 3)
+                                            for v in p[:end]] for p in psi[:3]]
             ok = np.isfinite(t)
             row.update(noisy_median_s=float(np.median(t[ok])) if ok.any() else float("nan"),
                        noisy_p10_s=float(np.percentile(t[ok], 10)) if ok.any() else math.nan,
