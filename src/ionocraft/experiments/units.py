@@ -136,8 +136,43 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
         return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
 
     layout = RunLayout(workdir)
-    return {"trials": clean(read_csv(layout.trials)),
-            "references": clean(read_csv(layout.references))}
+    out: dict[str, Any] = {"trials": clean(read_csv(layout.trials)),
+                           "references": clean(read_csv(layout.references))}
+    if cfg.heading is not None:
+        out["heading_traces"] = heading_traces(layout, cfg, references)
+    return out
+
+
+HEADING_TRACE_ROBOTS = 3
+HEADING_TRACE_EVERY = 2
+"""A heading run's unit keeps psi (deg) of its first robots every 2nd control step."""
+
+
+def heading_traces(layout: Any, cfg: Any, references: list[str]) -> dict[str, Any]:
+    """The heading (deg, unwrapped) of the first :data:`HEADING_TRACE_ROBOTS` robots in the
+    last MPC trial and in each reference's first flights, every
+    :data:`HEADING_TRACE_EVERY` control steps (None after a flight ended), for the report's
+    heading-vs-time figure."""
+    import numpy as np
+
+    from ionocraft.params import PSI
+    from ionocraft.runs import load_flights
+
+    def cut(path: Any) -> list[list[float | None]]:
+        psi = np.degrees(np.unwrap(np.nan_to_num(
+            load_flights(path).states[:HEADING_TRACE_ROBOTS, ::HEADING_TRACE_EVERY, PSI],
+            nan=np.nan), axis=1))
+        return [[None if not np.isfinite(v) else round(float(v), 2) for v in row]
+                for row in psi]
+
+    out: dict[str, Any] = {"dt_s": cfg.params.control_dt_s * HEADING_TRACE_EVERY,
+                           "command": cfg.heading,
+                           "trial": cfg.n_trials, "mpc": cut(layout.trial_flights(cfg.n_trials))}
+    for kind in references:
+        path = layout.reference_flights(kind)
+        if path.exists():
+            out[kind] = cut(path)
+    return out
 
 
 def planner_ceiling_unit(config: dict[str, Any], planners: list[str], horizons: list[int],
