@@ -68,7 +68,8 @@ def test_packaged_config_and_quick_profile():
         "tracking_L20", "tracking_L10", "tracking_physical_L20", "tracking_physical_L10")
         for c in ("nominal", "variation") for s in range(3)} | {
         f"distill/grey_box_L{w}/{c}/seed0" for w in (10, 20) for c in ("nominal", "variation")
-    } | {"distill/tracking_clock_L20/variation/seed0"}
+    } | {"distill/tracking_clock_L20/variation/seed0"} | {
+        f"distill/heading_step90_L20/{c}/seed0" for c in ("nominal", "variation")}
     assert {k for k in keys if k.startswith("mbrl/learning_curve/")} == {
         f"mbrl/learning_curve/{c}/seed{s}" for c in ("nominal", "variation") for s in range(3)}
     three_seeds = {f"mbrl/{run}/{c}/seed{s}" for run in ("full_state", "grey_box",
@@ -83,7 +84,13 @@ def test_packaged_config_and_quick_profile():
                                                           "limit_tracking_physical_online_L20",
                                                           "limit_tracking_physical_online_L10")
                    for c in ("nominal", "variation") for s in range(3)}
-    assert extra == {"planner_ceiling/nominal", "planner_ceiling/variation",
+    heading = {f"mbrl/heading_{task}/{c}/seed{s}" for task in (
+        "step90_L20", "ramp_L20", "hold_L20", "physical_step90_L20", "physical_step180_L20",
+        "physical_ramp_L20", "physical_hold_L20") for c in ("nominal", "variation")
+        for s in range(3)} | {f"mbrl/heading_{p}_grey_L20/{c}/seed0" for p in ("rs", "cem")
+                              for c in ("nominal", "variation")} | {
+        f"heading_fastest/{p}/L{w}" for p in ("paper", "physical") for w in (10, 20)}
+    assert extra == heading | {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
                      "mbrl/grey_box_ensemble/nominal/seed0",
                      "mbrl/long_learning_curve/nominal/seed0",

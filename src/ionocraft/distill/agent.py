@@ -26,7 +26,7 @@ robots with their start states and noise (:func:`student_reference`).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,5 +100,15 @@ def student_reference(kind: str, config: Any, n_robots: int) -> StudentControlle
     policy = StudentPolicy.load(path)
     check_robot(policy, config.params, (0.0, config.params.max_force_N),
                 f"the run ({config.preset})")
-    return StudentController(policy, n_robots, config.params.hover_force_N,
+    ctrl = StudentController(policy, n_robots, config.params.hover_force_N,
                              name=f"student:{path.name.removesuffix('.safetensors')}")
+    heading = getattr(config, "heading", None)
+    if policy.heading_input != (heading is not None):
+        raise ValueError(f"{path}: a student {'with' if policy.heading_input else 'without'} "
+                         f"the heading input flies {'heading' if policy.heading_input else 'yaw'}"
+                         f" runs; this run {'flies ' + heading if heading else 'has no heading'}")
+    if heading is None:
+        return ctrl
+    from ionocraft.heading.controller import CommandFrame
+
+    return cast(StudentController, CommandFrame(ctrl, heading, config.params.control_dt_s))

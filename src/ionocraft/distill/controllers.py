@@ -22,10 +22,13 @@ from ionocraft.params import N_ACTIONS
 
 class ActionMemory:
     """Per robot, the last k applied actions in the normalised scale, newest first
-    ((R, k, 4)); the hover action before the first step."""
+    ((R, k, 4)); the hover action before the first step. ``heading``: observations carry the
+    heading error (:func:`~ionocraft.distill.student.observe`)."""
 
-    def __init__(self, n_robots: int, k: int, hover_action: NDArray[np.float64]) -> None:
+    def __init__(self, n_robots: int, k: int, hover_action: NDArray[np.float64],
+                 heading: bool = False) -> None:
         self.k = int(k)
+        self.heading = bool(heading)
         self.hover = np.asarray(hover_action, dtype=float).reshape(N_ACTIONS)
         self.past = np.repeat(np.repeat(self.hover[None, None], max(self.k, 0), 1),
                               int(n_robots), 0)
@@ -37,7 +40,7 @@ class ActionMemory:
     def observe(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
         NDArray[np.float64]
     ):
-        return observe(states, self.past[index] if self.k else None)
+        return observe(states, self.past[index] if self.k else None, self.heading)
 
     def push(self, index: NDArray[np.int64], actions: NDArray[np.float64]) -> None:
         if self.k:
@@ -56,7 +59,7 @@ class StudentController(Controller):
                  name: str = "student") -> None:
         self.policy = policy
         self.memory = ActionMemory(n_robots, policy.last_actions,
-                                   policy.hover_action(hover_force_N))
+                                   policy.hover_action(hover_force_N), policy.heading_input)
         self.name = name
 
     def reset(self, index: NDArray[np.int64] | None = None) -> None:
@@ -137,7 +140,7 @@ class MixedController(Controller):
     def dataset(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
         """(observations (n, n_obs), teacher actions (n, 4) in [-1, 1], robot (n,))."""
         if not self._obs:
-            n = 5 + N_ACTIONS * self.memory.k
+            n = 5 + int(self.memory.heading) + N_ACTIONS * self.memory.k
             return np.zeros((0, n)), np.zeros((0, N_ACTIONS)), np.zeros(0, dtype=np.int64)
         return (np.concatenate(self._obs), np.concatenate(self._labels),
                 np.concatenate(self._robots))

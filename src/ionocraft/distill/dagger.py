@@ -21,6 +21,12 @@ Per method (``dagger``, ``bc``) and student size, iteration i = 0..I-1:
 
 Teacher-only flights do not depend on the student, so they are flown once per iteration and
 shared by ``bc`` and by every size (and are DAgger's iteration 0).
+
+A teacher with a heading command (its MBRL configuration's ``heading``) is distilled in the
+command's frame (:class:`~ionocraft.heading.CommandFrame`): every flight -- teacher, mixture,
+student -- sees the yaw as the error to the command, the teacher holds 0 there (its
+configuration with ``heading = "hold"``), and the student has the heading input
+(:mod:`ionocraft.distill.student`): it learns a law of the heading error alone.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,11 +100,18 @@ class _Setup:
         self.test = np.arange(config.n_train, config.n_robots)
         self.scale = ActionScale(*self.tc.force_range_N)
         self.model = teacher_model(self.tc) if model is None else model
+        self.heading = self.tc.heading
+        """The teacher's heading command (None: the yaw task)."""
 
     def teacher(self, trial: int, ids: NDArray[np.int64]) -> Controller:
-        return SubsetController(teacher_controller(self.tc, self.model, trial), ids)
+        tc = self.tc if self.heading is None else self.tc.with_(heading="hold")
+        return SubsetController(teacher_controller(tc, self.model, trial), ids)
 
     def fly(self, ctrl: Controller, ids: NDArray[np.int64], trial: int) -> Rollout:
+        if self.heading is not None:
+            from ionocraft.heading.controller import CommandFrame
+
+            ctrl = cast(Controller, CommandFrame(ctrl, self.heading, self.params.control_dt_s))
         batch: RobotBatch = self.batch.subset(ids)
         x0 = initial_state_batch(self.tc, trial, [int(r) for r in ids])
         noise = [np_rng(self.tc.seed, int(r), trial, NOISE_STREAM) for r in ids]
@@ -110,7 +123,7 @@ class _Setup:
     def collect(self, trial: int, student: StudentPolicy | None, beta: float) -> Data:
         """One iteration's labelled flights of the training robots."""
         k = self.config.last_actions
-        memory = ActionMemory(len(self.train), k, self.hover_action())
+        memory = ActionMemory(len(self.train), k, self.hover_action(), self.heading is not None)
         pupil = (None if student is None else
                  StudentController(student, len(self.train), self.params.hover_force_N))
         rngs = [np_rng(self.tc.seed, int(r), trial, MIX_STREAM) for r in self.train]
@@ -124,11 +137,22 @@ class _Setup:
         return self.fly(ctrl, self.test, self.config.eval_trial)
 
 
-def summary(fl: Rollout) -> dict[str, float]:
-    """Median / mean yaw rate (deg/s, both metrics), crash rate, largest angle (deg)."""
+def summary(fl: Rollout, heading: str | None = None) -> dict[str, float]:
+    """Median / mean yaw rate (deg/s, both metrics), crash rate, largest angle (deg); with a
+    ``heading`` command also the median time to 5 deg (s) and settled RMS error (deg) and
+    the share of flights that held it (:mod:`ionocraft.heading.metrics`)."""
     m = fl.metrics(fl.max_steps)
     att = np.degrees(fl.max_attitude_rad)
-    return {"median_yaw_deg_s": float(np.median(m["yaw_rate_deg_s"])),
+    extra: dict[str, float] = {}
+    if heading is not None:
+        from ionocraft.heading.metrics import flight_metrics
+
+        h = flight_metrics(fl, heading)
+        for key in ("time_to_tol_s", "settled_rms_deg"):
+            v = h[key][np.isfinite(h[key])]
+            extra[f"median_{key}"] = float(np.median(v)) if v.size else float("nan")
+        extra["held_fraction"] = float(np.mean(h["held"]))
+    return {**extra, "median_yaw_deg_s": float(np.median(m["yaw_rate_deg_s"])),
             "mean_yaw_deg_s": float(np.mean(m["yaw_rate_deg_s"])),
             "median_published_deg_s": float(np.median(m["published_metric_deg_s"])),
             "crash_rate": float(np.mean(m[CRASHED])),
@@ -155,7 +179,7 @@ def distill(config: DistillConfig, *, model: Any = None,
     out.timing["setup_s"] = t_setup - t0          # the teacher's model (its MBRL run)
     out.timing["teacher_eval_s"] = time.perf_counter() - t_setup
     if progress is not None:
-        progress("teacher", {"summary": summary(teacher_eval)})
+        progress("teacher", {"summary": summary(teacher_eval, s.heading)})
     solo: dict[int, Data] = {}          # teacher-only flights per iteration (shared)
 
     def teacher_only(i: int) -> Data:
@@ -185,14 +209,15 @@ def distill(config: DistillConfig, *, model: Any = None,
                 fit_s += time.perf_counter() - tf
                 student = StudentPolicy.from_net(
                     net, last_actions=config.last_actions, scale=s.scale,
-                    control_dt_s=s.params.control_dt_s,
+                    control_dt_s=s.params.control_dt_s, heading_input=s.heading is not None,
                     provenance={"method": method, "iteration": i, "labels": len(obs),
                                 "preset": s.tc.preset, "condition": s.tc.condition,
                                 "seed": s.tc.seed, "teacher_planner": s.tc.planner.name,
                                 "teacher_oracle": s.tc.oracle})
                 fl = s.evaluate(student)
                 row = {"method": method, "size": name, "iteration": i, "beta": beta,
-                       "labels": int(len(obs)), "train_loss": loss, **summary(fl)}
+                       "labels": int(len(obs)), "train_loss": loss,
+                       **summary(fl, s.heading)}
                 out.curves.append(row)
                 if progress is not None:
                     progress("iteration", row)

@@ -9,7 +9,10 @@ Observation (what an IMU and the controller's own memory give; no position, no v
 with theta, phi in rad (the Euler angles; yaw psi is left out because the yaw task is the same
 at every heading: a teacher with a signed-progress reward acts the same at every psi),
 omega in rad/s (body rates), and the last k *applied* actions in the student's normalised
-scale a in [-1, 1] (k = ``last_actions``; the hover action before the first step). The
+scale a in [-1, 1] (k = ``last_actions``; the hover action before the first step). A student
+for commanded headings (``heading_input``) also sees the heading error e = wrap(psi* - psi)
+(rad, after omega_z): it is flown on states in the command's frame
+(:class:`ionocraft.heading.CommandFrame`, whose yaw is wrap(psi - psi*)), so e = -psi there. The
 simulator adds the preset's noise (sigma to every state, once per control step) to what the
 controller sees, so the student is trained and flown on noisy measurements.
 
@@ -24,7 +27,8 @@ Network (``hidden`` = (h_1, ..., h_m), tanh throughout):
 
 with mu, sigma_o the training set's mean and standard deviation of each observation entry
 (sigma_o floored at 1e-6) and [F_lo, F_hi] the preset's force range.
-MACs per step: sum_j (n_{j-1} n_j) over the m + 1 layers (n_0 = 5 + 4 k, n_{m+1} = 4).
+MACs per step: sum_j (n_{j-1} n_j) over the m + 1 layers (n_0 = 5 + h + 4 k, h = 1 with
+the heading input, n_{m+1} = 4).
 
 The int8 variant (:meth:`StudentPolicy.quantized`) stores every weight matrix as int8 with one
 float32 scale per output row, W ~ s_i q_ij, s_i = max_j |W_ij| / 127 (symmetric,
@@ -34,9 +38,9 @@ the weight rounding).
 
 File format (``*.policy.safetensors``, one file, no pickle): a safetensors file whose
 metadata key ``ionocraft`` holds a JSON description (:data:`FORMAT`, :data:`VERSION`, the
-observation names, ``last_actions``, ``hidden``, ``activation``, ``force_range_N``,
-``control_dt_s``, ``quantization`` -- ``none`` or ``int8_per_row`` -- and free-form
-``provenance``), and tensors
+observation names, ``last_actions``, ``heading_input`` (absent: false), ``hidden``,
+``activation``, ``force_range_N``, ``control_dt_s``, ``quantization`` -- ``none`` or
+``int8_per_row`` -- and free-form ``provenance``), and tensors
 
 * ``obs_mean``, ``obs_std`` (n_0,) float32;
 * ``layers.j.weight`` (n_j, n_{j-1}) float32 -- or ``layers.j.weight_q`` int8 with
@@ -56,7 +60,8 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
-from ionocraft.params import N_ACTIONS, OMEGA_X, OMEGA_Y, OMEGA_Z, PHI, THETA
+from ionocraft.params import N_ACTIONS, OMEGA_X, OMEGA_Y, OMEGA_Z, PHI, PSI, THETA
+from ionocraft.rewards import wrap_angle
 from ionocraft.runtime.files import CorruptFile, atomic_write_bytes
 from ionocraft.runtime.readers import read_bytes
 
@@ -65,6 +70,8 @@ VERSION = 1
 STATE_OBS: tuple[tuple[str, int], ...] = (("theta", THETA), ("phi", PHI), ("omega_x", OMEGA_X),
                                           ("omega_y", OMEGA_Y), ("omega_z", OMEGA_Z))
 """The measured entries of the 12-state vector the student sees: (name, state index)."""
+HEADING_OBS = "heading_error"
+"""The heading input's name: wrap(psi* - psi) (rad), after the state entries."""
 QUANTIZATIONS = ("none", "int8_per_row")
 STD_FLOOR = 1e-6
 
@@ -73,20 +80,24 @@ class PolicyFileError(CorruptFile):
     """A saved policy is missing, corrupt, or does not describe a valid student."""
 
 
-def observation_names(last_actions: int) -> tuple[str, ...]:
+def observation_names(last_actions: int, heading: bool = False) -> tuple[str, ...]:
     """Names of the observation entries, in order (``a{j}_prev{i}``: thruster j's applied
-    action i steps ago, normalised)."""
-    names = [n for n, _ in STATE_OBS]
+    action i steps ago, normalised; ``heading``: the heading error after the states)."""
+    names = [n for n, _ in STATE_OBS] + ([HEADING_OBS] if heading else [])
     for i in range(1, last_actions + 1):
         names += [f"a{j}_prev{i}" for j in range(1, N_ACTIONS + 1)]
     return tuple(names)
 
 
-def observe(states: ArrayLike, past: ArrayLike | None = None) -> NDArray[np.float64]:
-    """Onboard observation (k, 5 + 4 K) from states (k, 12) and the last K applied actions
-    (k, K, 4) in the normalised scale (newest first); ``past=None``: K = 0."""
+def observe(states: ArrayLike, past: ArrayLike | None = None,
+            heading: bool = False) -> NDArray[np.float64]:
+    """Onboard observation (k, 5 + h + 4 K) from states (k, 12) and the last K applied actions
+    (k, K, 4) in the normalised scale (newest first); ``past=None``: K = 0. ``heading``
+    (h = 1): also e = -wrap(psi) of states in the command frame (module docstring)."""
     x = np.atleast_2d(np.asarray(states, dtype=float))
     parts = [x[:, [i for _, i in STATE_OBS]]]
+    if heading:
+        parts.append(-wrap_angle(x[:, PSI:PSI + 1]))
     if past is not None:
         p = np.asarray(past, dtype=float)
         parts.append(p.reshape(len(x), -1))
@@ -170,7 +181,8 @@ class StudentPolicy:
                  scale: ActionScale, control_dt_s: float, quantization: str = "none",
                  weight_q: Sequence[NDArray[np.int8]] | None = None,
                  weight_scale: Sequence[NDArray[np.float32]] | None = None,
-                 provenance: dict[str, Any] | None = None) -> None:
+                 provenance: dict[str, Any] | None = None, heading_input: bool = False) -> None:
+        self.heading_input = bool(heading_input)
         if quantization not in QUANTIZATIONS:
             raise ValueError(f"quantization must be one of {QUANTIZATIONS}, got {quantization!r}")
         self.weights = [np.ascontiguousarray(w, dtype=np.float32) for w in weights]
@@ -190,7 +202,7 @@ class StudentPolicy:
     # ------------------------------------------------------------------ shape
     @property
     def n_obs(self) -> int:
-        return 5 + N_ACTIONS * self.last_actions
+        return 5 + int(self.heading_input) + N_ACTIONS * self.last_actions
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -198,7 +210,7 @@ class StudentPolicy:
 
     @property
     def observation_names(self) -> tuple[str, ...]:
-        return observation_names(self.last_actions)
+        return observation_names(self.last_actions, self.heading_input)
 
     def macs_per_step(self) -> int:
         """Multiply-accumulates of one forward pass (the matrix products)."""
@@ -219,7 +231,7 @@ class StudentPolicy:
         n_in = self.n_obs
         if self.obs_mean.shape != (n_in,) or self.obs_std.shape != (n_in,):
             raise ValueError(f"obs_mean and obs_std must have {n_in} entries "
-                             f"(5 + 4 x last_actions {self.last_actions})")
+                             f"{self.observation_names}")
         for j, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             if w.ndim != 2 or w.shape[1] != n_in or b.shape != (w.shape[0],):
                 raise ValueError(f"layer {j}: weight {w.shape} / bias {b.shape} do not chain "
@@ -253,13 +265,13 @@ class StudentPolicy:
     # ------------------------------------------------------------------ conversions
     @classmethod
     def from_net(cls, net: StudentNet, *, last_actions: int, scale: ActionScale,
-                 control_dt_s: float, provenance: dict[str, Any] | None = None
-                 ) -> StudentPolicy:
+                 control_dt_s: float, provenance: dict[str, Any] | None = None,
+                 heading_input: bool = False) -> StudentPolicy:
         ws = [lin.weight.detach().float().cpu().numpy() for lin in net.linears()]
         bs = [lin.bias.detach().float().cpu().numpy() for lin in net.linears()]
         return cls(ws, bs, net.obs_mean.cpu().numpy(), net.obs_std.cpu().numpy(),
                    last_actions=last_actions, scale=scale, control_dt_s=control_dt_s,
-                   provenance=provenance)
+                   provenance=provenance, heading_input=heading_input)
 
     def to_net(self) -> StudentNet:
         """A torch module with these (dequantised) weights, for export and checks."""
@@ -280,12 +292,14 @@ class StudentPolicy:
                              last_actions=self.last_actions, scale=self.scale,
                              control_dt_s=self.control_dt_s, quantization="int8_per_row",
                              weight_q=list(qs), weight_scale=list(ss),
-                             provenance={**self.provenance, "quantized_from": "float32"})
+                             provenance={**self.provenance, "quantized_from": "float32"},
+                             heading_input=self.heading_input)
 
     def describe(self) -> dict[str, Any]:
         return {"format": FORMAT, "version": VERSION,
                 "observation": list(self.observation_names),
-                "last_actions": self.last_actions, "hidden": list(self.hidden),
+                "last_actions": self.last_actions, "heading_input": self.heading_input,
+                "hidden": list(self.hidden),
                 "activation": "tanh", "output": "tanh",
                 "force_range_N": [self.scale.low_N, self.scale.high_N],
                 "control_dt_s": self.control_dt_s, "quantization": self.quantization,
@@ -373,6 +387,9 @@ def _check_description(p: Path, meta: dict[str, Any]) -> None:
     if not isinstance(hidden, list) or not hidden or not all(
             isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden):
         raise PolicyFileError(p, f"hidden must be a list of widths >= 1, got {hidden!r}")
+    if not isinstance(meta.get("heading_input", False), bool):
+        raise PolicyFileError(p, f"heading_input must be true or false, got "
+                                 f"{meta.get('heading_input')!r}")
     dt = meta.get("control_dt_s")
     if not isinstance(dt, int | float) or not np.isfinite(dt) or dt <= 0:
         raise PolicyFileError(p, f"control_dt_s must be a finite time > 0, got {dt!r}")
@@ -397,7 +414,8 @@ def _from_file(p: Path, meta: dict[str, Any], t: dict[str, NDArray[Any]]) -> Stu
     shape checked against the description, no tensor left over."""
     _check_description(p, meta)
     quant, k = meta["quantization"], int(meta["last_actions"])
-    sizes = [5 + N_ACTIONS * k, *meta["hidden"], N_ACTIONS]
+    heading = bool(meta.get("heading_input", False))
+    sizes = [5 + int(heading) + N_ACTIONS * k, *meta["hidden"], N_ACTIONS]
     ws, qs, ss, bs = [], [], [], []
     seen = {"obs_mean", "obs_std"}
     for j, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
@@ -425,13 +443,14 @@ def _from_file(p: Path, meta: dict[str, Any], t: dict[str, NDArray[Any]]) -> Stu
                             last_actions=k, scale=ActionScale(lo, hi),
                             control_dt_s=float(meta["control_dt_s"]), quantization=quant,
                             weight_q=qs or None, weight_scale=ss or None,
-                            provenance=meta.get("provenance", {}))
+                            provenance=meta.get("provenance", {}), heading_input=heading)
     except KeyError as exc:
         raise PolicyFileError(p, f"missing entry {exc}") from None
     except (TypeError, ValueError) as exc:
         raise PolicyFileError(p, f"does not describe a valid student: {exc}") from None
     if list(pol.observation_names) != list(meta.get("observation", [])):
-        raise PolicyFileError(p, "its observation names do not match its last_actions")
+        raise PolicyFileError(p, "its observation names do not match its last_actions and "
+                                 "heading_input")
     for key, value in (("macs_per_step", pol.macs_per_step()),
                        ("weight_bytes", pol.weight_bytes())):
         if meta.get(key) != value:

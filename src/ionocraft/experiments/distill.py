@@ -35,11 +35,16 @@ TRACE_EVERY = 5
 TRACE_FORCE_STEPS = 60
 
 
-def flight_rows(fl: Rollout, controller: str, robots: np.ndarray, batch: Any) -> (
-    list[dict[str, Any]]
-):
-    """One row per robot of a held-out flight."""
+def flight_rows(fl: Rollout, controller: str, robots: np.ndarray, batch: Any,
+                heading: str | None = None) -> list[dict[str, Any]]:
+    """One row per robot of a held-out flight (with a ``heading`` command also its
+    ``heading_*`` columns, :func:`ionocraft.heading.metrics.record_columns`)."""
     m = fl.metrics(fl.max_steps)
+    h: dict[str, Any] = {}
+    if heading is not None:
+        from ionocraft.heading.metrics import record_columns
+
+        h = record_columns(fl, heading)
     att = np.degrees(fl.max_attitude_rad)
     scale = batch.inertia[:, [0, 1], [0, 1]] / np.diag(batch.params.inertia)[:2]
     rows = []
@@ -49,7 +54,8 @@ def flight_rows(fl: Rollout, controller: str, robots: np.ndarray, batch: Any) ->
                      CRASHED: bool(m[CRASHED][j]), "max_angle_deg": float(att[j]),
                      "flight_time_s": float(fl.flight_time_s[j]),
                      "inertia_xx_scale": float(scale[j, 0]),
-                     "inertia_yy_scale": float(scale[j, 1])})
+                     "inertia_yy_scale": float(scale[j, 1]),
+                     **{k: float(v[j]) for k, v in h.items()}})
     return rows
 
 
@@ -105,14 +111,14 @@ def distill_experiment(config: dict[str, Any], workdir: Path) -> dict[str, Any]:
     res = distill(cfg, model=model, progress=progress)
     test = np.arange(cfg.n_train, cfg.n_robots)
     batch = build_robots(tc).subset(test)
-    teacher = flight_rows(res.teacher_eval, "teacher", test, batch)
+    teacher = flight_rows(res.teacher_eval, "teacher", test, batch, tc.heading)
     students, traces = [], {"teacher": trace(res.teacher_eval)}
     costs: dict[str, Any] = {"teacher": {"macs_per_step": res.teacher_macs,
                                          "planner": tc.planner.name, "oracle": tc.oracle}}
     folder = make_dirs(Path(workdir) / "students", "students folder")
     for (method, size), fl in res.evals.items():
         name = f"{method}_{size}"
-        students += flight_rows(fl, name, test, batch)
+        students += flight_rows(fl, name, test, batch, tc.heading)
         traces[name] = trace(fl)
         pol = res.students[(method, size)]
         pol.save(folder / f"{name}.policy.safetensors")
@@ -120,6 +126,7 @@ def distill_experiment(config: dict[str, Any], workdir: Path) -> dict[str, Any]:
                        "hidden": list(pol.hidden), "quantization": pol.quantization}
     return {"preset": tc.preset, "condition": tc.condition, "seed": tc.seed,
             "reward": tc.reward, "planner": tc.planner.name, "oracle": tc.oracle,
+            **({"heading": tc.heading} if tc.heading is not None else {}),
             "n_train": cfg.n_train, "n_test": cfg.n_test, "max_steps": tc.max_steps,
             "teacher": teacher, "students": students, "curves": res.curves,
             "costs": costs, "traces": traces}

@@ -43,12 +43,14 @@ Units = dict[tuple[str, str], list[dict[str, Any]]]
 
 
 def distill_units(res: dict[str, dict[str, Any]]) -> Units:
-    """The distillation units grouped by (teacher, condition), each group's seeds in order;
-    teachers of the paper preset and tracking teachers first."""
+    """The yaw-task distillation units grouped by (teacher, condition), each group's seeds in
+    order; teachers of the paper preset and tracking teachers first (heading teachers are
+    reported in the heading section)."""
     groups: Units = {}
     for key, r in res.items():
         parts = key.split("/")
-        if key.startswith(PREFIX) and len(parts) == 4 and r.get("teacher"):
+        if (key.startswith(PREFIX) and len(parts) == 4 and r.get("teacher")
+                and "heading" not in r):          # heading students: the heading section
             groups.setdefault((parts[1], parts[2]), []).append(r)
     for rs in groups.values():
         rs.sort(key=lambda r: int(r["seed"]))
