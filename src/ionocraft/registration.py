@@ -1,18 +1,22 @@
-"""Gymnasium registration of the ionocraft env, without importing the simulator.
+"""Gymnasium registration of the ionocraft envs, without importing the simulator.
 
-``import ionocraft`` registers ``ionocraft/Ionocraft-v0`` through this module; the env, the
-simulator and its Numba kernels load only when an env is made.
+``import ionocraft`` registers ``ionocraft/Ionocraft-v0`` and the goal-conditioned
+``ionocraft/IonocraftHeading-v0`` through this module; the envs, the simulator and its Numba
+kernels load only when an env is made.
 """
 
 from __future__ import annotations
 
 ENV_ID = "ionocraft/Ionocraft-v0"
+HEADING_ENV_ID = "ionocraft/IonocraftHeading-v0"
+"""The commanded-heading goal env, :class:`ionocraft.env.IonocraftHeadingEnv`."""
 REGISTERED_MAX_EPISODE_STEPS = 1000
 """``max_episode_steps`` of the registration: 1000 control steps = 10 s at 100 Hz."""
 
 
 def register() -> None:
-    """Register ``ionocraft/Ionocraft-v0`` (single and vector entry points) with Gymnasium.
+    """Register ``ionocraft/Ionocraft-v0`` (single and vector entry points) and
+    ``ionocraft/IonocraftHeading-v0`` (single) with Gymnasium.
 
     ``max_episode_steps=1000`` (10 s): ``gym.make`` wraps the env in ``TimeLimit``, which
     owns the episode length (``gym.make(ENV_ID, max_episode_steps=N)`` changes it, ``-1``
@@ -20,6 +24,12 @@ def register() -> None:
     """
     import gymnasium as gym
 
+    if HEADING_ENV_ID not in gym.registry:
+        gym.register(
+            id=HEADING_ENV_ID,
+            entry_point="ionocraft.env:make_registered_heading_env",
+            max_episode_steps=REGISTERED_MAX_EPISODE_STEPS,
+        )
     if ENV_ID in gym.registry:
         return
     gym.register(

@@ -95,15 +95,22 @@ def wrap_angle(a: Any) -> Any:
     return np.mod(np.asarray(a) + math.pi, 2 * math.pi) - math.pi
 
 
+def window_barrier(theta: Any, phi: Any, eta_rad: float = DEFAULT_ETA_RAD) -> Any:
+    """The ``progress`` / ``heading`` window barrier (rad): 0 inside |phi|, |theta| < eta,
+    P (1 + (max(|theta|, |phi|) - eta) / eta) outside (P = :data:`PROGRESS_PENALTY`)."""
+    big = _where(abs(theta) > abs(phi), abs(theta), abs(phi))
+    return _where(big < eta_rad, 0.0 * big,
+                  PROGRESS_PENALTY * (1.0 + (big - eta_rad) / eta_rad))
+
+
 def heading_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD,
                    target_rad: float = 0.0) -> Any:
     """-|wrap(psi - psi*)| inside |phi|, |theta| < eta; the same minus the ``progress``
-    barrier P (1 + (max(|theta|, |phi|) - eta) / eta) outside (rad)."""
+    barrier P (1 + (max(|theta|, |phi|) - eta) / eta) outside (rad): -|wrap(psi - psi*)| -
+    :func:`window_barrier`."""
     psi, theta, phi = x[..., PSI], x[..., THETA], x[..., PHI]
     err = -abs(wrap_angle(psi - target_rad))
-    big = _where(abs(theta) > abs(phi), abs(theta), abs(phi))
-    inside = big < eta_rad
-    return _where(inside, err, err - PROGRESS_PENALTY * (1.0 + (big - eta_rad) / eta_rad))
+    return err - window_barrier(theta, phi, eta_rad)
 
 
 class HeadingReward:

@@ -54,8 +54,15 @@ vector env), a NaN/negative ``noise_std``, a ``crash_angle_deg`` outside (0, 90)
 ``max_steps``/``num_envs`` that is not an integer >= 1, an unknown preset, reward,
 actuation, backend, ``obs_dtype``, ``render_mode`` or reset option.
 
-Modules: :mod:`~ionocraft.env.single` (``IonocraftEnv``), :mod:`~ionocraft.env.vector`
-(``IonocraftVectorEnv``), :mod:`~ionocraft.env.task` (the configuration both share),
+``ionocraft/IonocraftHeading-v0`` (:class:`IonocraftHeadingEnv`) is the goal-conditioned
+commanded-heading task on the same robot: a Dict observation (``observation``: the 12 states
+and the wrapped heading error; ``achieved_goal`` / ``desired_goal``: [cos, sin] of psi and
+psi*(t)), reward -|wrap(psi* - psi)| (rad) minus the attitude-window barrier, and the
+batched ``compute_reward`` of Gymnasium's goal envs (see :mod:`ionocraft.env.heading`).
+
+Modules: :mod:`~ionocraft.env.single` (``IonocraftEnv``), :mod:`~ionocraft.env.heading`
+(``IonocraftHeadingEnv``), :mod:`~ionocraft.env.vector` (``IonocraftVectorEnv``),
+:mod:`~ionocraft.env.task` (the configuration the single and vector envs share),
 :mod:`~ionocraft.env.checks` (argument and action checks), :mod:`~ionocraft.env.render`
 (the matplotlib frame).
 """
@@ -63,12 +70,19 @@ Modules: :mod:`~ionocraft.env.single` (``IonocraftEnv``), :mod:`~ionocraft.env.v
 from __future__ import annotations
 
 from ionocraft.env.checks import OBS_DTYPES, RESET_OPTIONS
+from ionocraft.env.heading import IonocraftHeadingEnv, make_registered_heading_env
 from ionocraft.env.render import RENDER_MODES
 from ionocraft.env.single import IonocraftEnv, make_registered_env
 from ionocraft.env.task import DEFAULT_PRESET
 from ionocraft.env.vector import IonocraftVectorEnv
-from ionocraft.registration import ENV_ID, REGISTERED_MAX_EPISODE_STEPS, register
+from ionocraft.registration import (
+    ENV_ID,
+    HEADING_ENV_ID,
+    REGISTERED_MAX_EPISODE_STEPS,
+    register,
+)
 
-__all__ = ["DEFAULT_PRESET", "ENV_ID", "OBS_DTYPES", "REGISTERED_MAX_EPISODE_STEPS",
-           "RENDER_MODES", "RESET_OPTIONS", "IonocraftEnv", "IonocraftVectorEnv",
-           "make_registered_env", "register"]
+__all__ = ["DEFAULT_PRESET", "ENV_ID", "HEADING_ENV_ID", "OBS_DTYPES",
+           "REGISTERED_MAX_EPISODE_STEPS", "RENDER_MODES", "RESET_OPTIONS",
+           "IonocraftEnv", "IonocraftHeadingEnv", "IonocraftVectorEnv",
+           "make_registered_env", "make_registered_heading_env", "register"]
