@@ -41,7 +41,10 @@ info               step: ``forces_N`` (4,) N, ``crashed``, ``theta_rad``, ``phi_
 
 The step's reward is ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``
 on the step's own observation and info, and ``terminated`` / ``truncated`` are
-``compute_terminated`` / ``compute_truncated`` of the same.
+``compute_terminated`` / ``compute_truncated`` of the same. The barrier reads the attitude
+from ``info``, so relabelling needs the stored infos: with Stable-Baselines3's
+``HerReplayBuffer`` pass ``replay_buffer_kwargs=dict(copy_info_dict=True)`` (without it SB3
+passes empty infos and ``compute_reward`` raises ``ValueError`` saying so).
 """
 
 from __future__ import annotations
@@ -99,10 +102,16 @@ def _window_rad(value: Any) -> float:
 def _info_values(info: Any, key: str, dtype: DTypeLike = np.float64) -> NDArray[Any]:
     """``info[key]`` as an array: ``info`` one dict (of values or of arrays over a batch) or
     a batch of dicts (a list, or an object array as SB3's ``HerReplayBuffer`` passes)."""
-    if isinstance(info, Mapping):
-        return np.asarray(info[key], dtype=dtype)
-    items = np.asarray(info, dtype=object)
-    return np.array([d[key] for d in items.ravel()], dtype=dtype).reshape(items.shape)
+    try:
+        if isinstance(info, Mapping):
+            return np.asarray(info[key], dtype=dtype)
+        items = np.asarray(info, dtype=object)
+        return np.array([d[key] for d in items.ravel()], dtype=dtype).reshape(items.shape)
+    except KeyError:
+        raise ValueError(
+            f"the heading env's compute_reward and compute_terminated need the step's info "
+            f"({key!r} missing): pass the infos the env returned; SB3's HerReplayBuffer "
+            f"keeps them only with replay_buffer_kwargs=dict(copy_info_dict=True)") from None
 
 
 def _out(a: NDArray[Any]) -> Any:
