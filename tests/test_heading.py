@@ -63,6 +63,14 @@ def test_command_values() -> None:
     assert np.allclose(HeadingCommand.parse("step:90").at(1.0), math.pi / 2)
 
 
+def test_command_rates() -> None:
+    t = np.array([0.0, 0.5, 1.0, 2.0])
+    assert np.allclose(HeadingCommand.parse("ramp:10@0.5").rate_deg_s(t), [0, 10, 10, 10])
+    assert np.allclose(HeadingCommand.parse("sine:30/4").rate_deg_s(t),
+                       30 * 2 * np.pi / 4 * np.cos(2 * np.pi * t / 4))
+    assert np.allclose(HeadingCommand.parse("staircase:45/1").rate_deg_s(t), 0.0)
+
+
 @pytest.mark.parametrize("spec, message", [
     ("spin:3", "unknown heading command"), ("step", "write it as 'step:A'"),
     ("staircase:45", "staircase:A/T"), ("step:abc", "numbers expected"),
@@ -170,6 +178,7 @@ def test_heading_controller_aims_one_step_ahead() -> None:
     for _ in range(3):
         ctl.act(np.zeros((2, 12)), np.arange(2))
     assert np.allclose(np.degrees(rec.targets), [1.0, 2.0, 3.0])
+    assert math.degrees(rec.reward.target_rate_rad_s) == pytest.approx(100.0)
     ctl.reset(None)
     ctl.act(np.zeros((2, 12)), np.arange(2))
     assert math.degrees(rec.targets[-1]) == pytest.approx(1.0)

@@ -121,6 +121,9 @@ class HeadingReward:
     def __init__(self, eta_rad: float = DEFAULT_ETA_RAD, target_rad: float = 0.0) -> None:
         self.eta_rad = float(eta_rad)
         self.target_rad = float(target_rad)
+        self.target_rate_rad_s = 0.0
+        """d psi* / dt (rad/s) at the target, for controllers that feed it forward (the
+        reward itself does not use it)."""
         self.__name__ = "heading"
 
     def __call__(self, x: Any, u: Any = None) -> Any:

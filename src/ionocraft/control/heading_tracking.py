@@ -7,10 +7,12 @@ its model, the state's own phase on the loop) with the loop scaled and mirrored 
 Per robot, with psi* the reward's target (:class:`~ionocraft.rewards.HeadingReward`, set by
 :class:`~ionocraft.heading.HeadingController`) and e = wrap(psi* - psi) (rad):
 
-    r_cmd = clip(K e - r_drift, -r_max, r_max)                                   (rad/s)
+    r_cmd = clip(K e + d psi*/dt - r_drift, -r_max, r_max)                      (rad/s)
     r_drift = omega_z cos(phi) / cos(theta)
 
-(r_drift: the yaw rate that the spin omega_z makes by itself, which the loop must cancel to
+(d psi*/dt: the command's own rate, fed forward, so that a ramp is followed without the lag
+(d psi*/dt) / K of proportional action alone; r_drift: the yaw rate that the spin omega_z
+makes by itself, which the loop must cancel to
 hold a heading; r_max: the loop's own yaw rate, yaw per period / period of the noise-free
 reference). The heading gain is a share g (``heading_gain``, default 0.25) of the loop's
 angular frequency, K = g 2 pi / T (1/s; T the loop's period): the loop's amplitude follows
@@ -107,7 +109,8 @@ class HeadingTracking(PatternTracking):
         """Signed loop scale (k,) for states x (k, 12): s, negative where mirrored."""
         e = wrap_angle(self.reward.target_rad - x[:, PSI])
         drift = x[:, OMEGA_Z] * np.cos(x[:, PHI]) / np.cos(x[:, THETA])
-        r_cmd = np.clip(self.gain_per_s * e - drift, -self.loop_rate, self.loop_rate)
+        r_cmd = np.clip(self.gain_per_s * e + self.reward.target_rate_rad_s - drift,
+                        -self.loop_rate, self.loop_rate)
         s = np.sqrt(np.abs(r_cmd) / max(self.loop_rate, 1e-300))
         return np.where(np.sign(r_cmd) == -self.loop_sign, -s, s)
 

@@ -115,6 +115,18 @@ class HeadingCommand:
             return a * tau
         return a * np.sin(2 * np.pi * tau / self.period_s)
 
+    def rate_deg_s(self, t_s: ArrayLike) -> NDArray[np.float64]:
+        """d psi* / dt (deg/s) where it is defined: 0 for hold, steps and staircases (their
+        jumps are not rates), R for a ramp after t_0, A 2 pi / T cos(...) for a sine."""
+        t = np.asarray(t_s, dtype=float)
+        on = t >= self.start_s
+        if self.kind == "ramp":
+            return np.where(on, self.amplitude_deg, 0.0)
+        if self.kind == "sine":
+            w = 2 * np.pi / self.period_s
+            return np.where(on, self.amplitude_deg * w * np.cos(w * (t - self.start_s)), 0.0)
+        return np.zeros_like(t)
+
     def at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """psi*(t) in rad for times t (s)."""
         return np.radians(self.at_deg(t_s))

@@ -8,7 +8,8 @@ command one step ahead,
 
     psi*_plan = psi*(t_k + dt)                                                       (rad)
 
-(the first state the plan's reward scores), held over the horizon: over the 5-10 step
+(the first state the plan's reward scores; its rate d psi* / dt goes with it, for planners
+that feed it forward), held over the horizon: over the 5-10 step
 horizons the planners use (50-100 ms), a ramp at the window's yaw limit moves psi* by
 1-3 deg, inside the 5 deg tolerance the metrics use. All robots of a flight share the command
 and the clock (the rollout engine steps them together), so one target serves every plan.
@@ -66,6 +67,8 @@ class HeadingController:
         NDArray[np.float64]
     ):
         self.planner.reward.target_rad = self.target_rad()
+        self.planner.reward.target_rate_rad_s = float(np.radians(self.command.rate_deg_s(
+            (self.step_count + 1) * self.control_dt_s)))
         self.step_count += 1
         return np.asarray(self.planner.plan(states, index), dtype=float)
 
