@@ -306,10 +306,14 @@ def _describe(cfg: dict[str, Any]) -> tuple[str, str]:
 def _beyond_units(res: dict[str, dict[str, Any]], out: Path) -> tuple[
         dict[str, dict[str, Any]], list[str], list[dict[str, Any]]]:
     """Each MBRL unit's run configuration, the units the comparison shows (not the
-    constrained planner's) and the planner-ceiling rows."""
+    constrained planner's, nor the commanded-heading runs', whose yaw rate is not their
+    objective: :mod:`~ionocraft.report.heading_section`) and the planner-ceiling rows."""
+    from ionocraft.report.heading_section import is_heading_run
+
     configs = {k: _run_config(out, k) for k in sorted(res) if k.startswith("mbrl/")}
     keys = [k for k, c in configs.items()
-            if c and c.get("planner", {}).get("name") != "constrained"]
+            if c and c.get("planner", {}).get("name") != "constrained"
+            and not is_heading_run(k, res[k], c)]
     ceiling = [r for k in sorted(res) if k.startswith("planner_ceiling/")
                for r in res[k]["rows"]]
     return configs, keys, ceiling

@@ -25,6 +25,7 @@ import numpy as np
 
 from ionocraft.records import YAW_RATE, YawLimitRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
+from ionocraft.report.heading_section import is_heading_run
 from ionocraft.report.plots import plt
 from ionocraft.report.sections import Section, with_prefix
 from ionocraft.rewards import reward_window_deg
@@ -178,7 +179,8 @@ FROM_TRIAL = 3
 
 def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """Every measured controller: name, condition, median yaw, crash rate, window used and
-    the window its reward commands (None: no window reward)."""
+    the window its reward commands (None: no window reward). Commanded-heading runs are
+    left out: their yaw rate is not their objective."""
     out: list[dict[str, Any]] = []
     for k, r in sorted(res.items()):
         if k.startswith("stabilised/") and r.get("noise_std", 0) == 0:
@@ -190,7 +192,7 @@ def _controller_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
                         "yaw_deg_s": best[YAW_RATE]["median"],
                         "crash_rate": best["crash_fraction"],
                         "window_deg": best["max_attitude_deg"]["median"]})
-        elif k.startswith("mbrl/"):
+        elif k.startswith("mbrl/") and not is_heading_run(k, r):
             run = k.split("/")[1]
             trials = r.get("trials", [])
             refs = [t for t in r.get("references", []) if t["controller"] == "oracle"]
