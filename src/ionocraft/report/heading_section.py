@@ -293,7 +293,9 @@ def hold_statement(groups: Groups, res: dict[str, dict[str, Any]], out: Path) ->
                              ((c, flight_stats(oracle(rs))) for c, rs in sel.items()))
         rms = o["settled_rms_deg"]
         g, k = loop_gain(res, cfg, preset)
-        text = (f"**Holding a heading** (`{name}`, preset `{preset}`): "
+        seeds = len({k.rsplit("seed", 1)[1] for k, _ in all_rs})
+        text = (f"**Holding a heading** (`{name}`, preset `{preset}`, {seeds} seed(s) "
+                "pooled): "
                 f"{o['held']}/{o['flights']} = {100 * o['held_fraction']:.0f} % of the "
                 f"exact-model (oracle) flights stayed within 5 deg of the start heading for "
                 f"the whole 10 s ({per_cond}); learned: {a.get('held', 0)}/"
@@ -301,7 +303,7 @@ def hold_statement(groups: Groups, res: dict[str, dict[str, Any]], out: Path) ->
                 f". Why not all: the state noise (sigma = {sigma:g} rad on every state each "
                 f"{1000 * dt:g} ms step) makes psi itself a random walk with diffusion D = "
                 f"sigma^2 / dt = {d:.3g} rad^2/s, sqrt(D) = {walk:.1f} deg per sqrt(s) "
-                f"(left alone it would leave 5 deg in about {(5 / walk) ** 2:.1f} s), and "
+                f"(left alone its RMS would pass 5 deg after about {(5 / walk) ** 2:.1f} s), and "
                 "omega_z random-walks too, adding drift the loop must cancel. The heading "
                 f"loop corrects only at its bandwidth K = g 2 pi / T, a share g = {g:g} of the "
                 "loop's frequency (T its period); as an Ornstein-Uhlenbeck process the "
