@@ -51,6 +51,7 @@ nav:
       - Model-based RL: mbrl.md
       - The yaw limit: yaw_limit.md
       - The onboard controller: distill.md
+      - Commanded heading: heading.md
   - Methods:
       - Definitions: definitions.md
       - Reproducibility: reproducibility.md
