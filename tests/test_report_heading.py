@@ -140,3 +140,28 @@ def test_heading_runs_leave_the_beyond_comparison_and_the_yaw_limit(res, tmp_pat
     assert names == {"limit_tracking_L20"}
     assert is_heading_run("mbrl/x/nominal/seed0", None, {"heading": "hold"})
     assert not is_heading_run("mbrl/x/nominal/seed0", plain, {"heading": None})
+
+
+def test_heading_students_are_tabled_against_their_teacher(tmp_path: Path) -> None:
+    """A heading teacher's distillation unit gives one row per controller, the time ratio to
+    the teacher's, in the heading section (not the yaw-task distillation section)."""
+    from ionocraft.report.distill_section import distill_units
+    from ionocraft.report.heading_section import student_rows
+
+    def rows(ctrl: str, t: float) -> list[dict]:
+        return [{"controller": ctrl, "robot": r, "crashed": False, "max_angle_deg": 19.0,
+                 "heading_time_to_tol_s": t, "heading_settled_rms_deg": 3.0,
+                 "heading_overshoot_deg": 1.0, "heading_held": 0.0} for r in range(3)]
+
+    unit = {"heading": "step:90", "preset": "paper", "condition": "nominal", "seed": 0,
+            "teacher": rows("teacher", 4.0), "students": rows("dagger_2x32", 5.0)}
+    res = {"distill/heading_step90_L20/nominal/seed0": unit}
+    got = {r["controller"]: r for r in student_rows(res)}
+    assert got["teacher"]["time_to_tol_s"] == 4.0 and got["dagger_2x32"]["flights"] == 3
+    assert distill_units(res) == {}
+    doc = Document("t")
+    (tmp_path / "tables").mkdir()
+    (tmp_path / "figures").mkdir()
+    draw_sections(doc, [SECTION], res, tmp_path)
+    text = doc.to_markdown()
+    assert "1.25" in text

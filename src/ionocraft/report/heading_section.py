@@ -362,6 +362,57 @@ def _fastest_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> 
                           "noisy: exact model under the preset's state noise."))
 
 
+STUDENTS = "distill/"
+
+
+def student_rows(res: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Heading students (``distill/<teacher>/<condition>/seed<k>`` units of a heading
+    teacher): per teacher, condition and controller (the teacher, each student), held-out
+    flights of all seeds pooled, :func:`flight_stats` of them."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for key in sorted(res):
+        r, parts = res[key], key.split("/")
+        if not (key.startswith(STUDENTS) and len(parts) == 4 and "heading" in r):
+            continue
+        for row in [*r.get("teacher", []), *r.get("students", [])]:
+            flat = {**row, "max_abs_theta_deg": row.get("max_angle_deg"),
+                    "max_abs_phi_deg": row.get("max_angle_deg"), "command": r["heading"]}
+            groups.setdefault((parts[1], parts[2], str(row["controller"])), []).append(flat)
+    out = []
+    for (teacher, cond, ctrl), rows in groups.items():
+        out.append({"teacher": teacher, "condition": cond, "controller": ctrl,
+                    "command": rows[0]["command"], **flight_stats(rows)})
+    return out
+
+
+def _students_table(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
+    rows = student_rows(res)
+    if not rows:
+        doc.add(Paragraph("*No heading student distilled in this run "
+                          "(`--only distill/heading`).*"))
+        return
+    write_csv(out / "tables" / "heading_students.csv", rows)
+    ref = {(r["teacher"], r["condition"]): r for r in rows if r["controller"] == "teacher"}
+    body = []
+    for r in rows:
+        t = ref.get((r["teacher"], r["condition"]))
+        ratio = (_ratio(r["time_to_tol_s"], t["time_to_tol_s"]) if t and r is not t
+                 else float("nan"))
+        body.append([f"{r['teacher']}, {r['condition']}", r["controller"], f"`{r['command']}`",
+                     f"{_f(r['time_to_tol_s'], ' s', 2)} ({r['reached']}/{r['flights']})",
+                     _f(ratio, "", 2), _f(r["settled_rms_deg"], "", 2),
+                     f"{100 * r['held_fraction']:.0f} %", _f(r["max_angle_deg"]),
+                     f"{r['crashes']}/{r['flights']}"])
+    doc.add(Table(["teacher, condition", "controller", "command",
+                   "median time to 5 deg (reached)", "time / teacher's",
+                   "median settled RMS (deg)", "held", "largest angle (deg)", "crashed"], body,
+                  caption="Onboard students of a heading teacher (DAgger and behavioural "
+                          "cloning, float32 and int8), distilled in the command's frame: "
+                          "they see the IMU, their last actions and psi* - psi. Held-out "
+                          "robots and start states, seeds pooled; the teacher flew the "
+                          "same."))
+
+
 def heading_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     from ionocraft.report.heading_plots import plot_heading_vs_time
 
@@ -381,6 +432,8 @@ def heading_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) ->
             doc.add(Paragraph(text))
     else:
         doc.add(Paragraph("*No heading MBRL run in this run.*"))
+    doc.add(Heading("Onboard students", 3))
+    _students_table(doc, res, out)
     doc.add(Heading("The fastest turn", 3))
     _fastest_table(doc, res, out)
     fig = plot_heading_vs_time(groups, res, out / "figures" / "heading_vs_time.png")
@@ -393,7 +446,8 @@ def heading_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) ->
 
 
 def _runs(res: dict[str, dict[str, Any]], out: Path) -> bool:
-    return any(k.startswith(FASTEST) for k in res) or bool(heading_units(res))
+    return (any(k.startswith(FASTEST) for k in res) or bool(heading_units(res))
+            or bool(student_rows(res)))
 
 
 SECTION = Section("Commanded heading: turning to and holding a heading", heading_section,
@@ -403,4 +457,4 @@ SECTION = Section("Commanded heading: turning to and holding a heading", heading
 __all__ = ["DATA_S", "HOLD_RUNS", "RATIO", "SECTION", "TARGET_RUNS", "command_of",
            "fastest_rows", "flight_stats", "heading_section", "heading_units",
            "hold_statement", "is_heading_run", "learned", "loop_gain", "metric_rows",
-           "oracle", "preset_of", "run_config", "targets"]
+           "oracle", "preset_of", "run_config", "student_rows", "targets"]
