@@ -100,10 +100,12 @@ def distill_experiment(config: dict[str, Any], workdir: Path) -> dict[str, Any]:
             unit_progress(0.0, f"teacher's run: trial {info.get('trial')}")
         elif event in ("teacher", "iteration"):
             done["n"] += 1
+            what = (f"{info['median_time_to_tol_s']:.2f} s to 5 deg"
+                    if "median_time_to_tol_s" in info
+                    else f"{info.get('median_yaw_deg_s', float('nan')):.1f} deg/s")
             note = ("teacher flown" if event == "teacher" else
                     f"{info['method']} {info['size']} iteration {info['iteration']}: "
-                    f"{info['median_yaw_deg_s']:.1f} deg/s, crashed "
-                    f"{100 * info['crash_rate']:.0f} %")
+                    f"{what}, crashed {100 * info['crash_rate']:.0f} %")
             unit_progress(done["n"] / n_steps, note)
 
     tc = cfg.teacher_config
