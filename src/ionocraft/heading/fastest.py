@@ -23,7 +23,9 @@ flight measures it, and what the braking adds (overshoot past A, deg). Flown wit
 and under the preset's state noise (``noise_std`` on every state each control step) with the
 exact model (nominal robot, the PD loop designed on its true inertia), ``n_flights`` flights
 with their own streams (:func:`ionocraft.seeding.flight_rngs`). The pattern turns one way
-(its sign); a turn the other way is its mirror and takes the same time.
+(its sign); a turn the other way is its mirror and takes the same time. Each flight lasts
+``duration_s`` (10 s), or 3 s longer than the slowest turn's ideal time where that is longer
+(so that every flight can arrive: paper's 10 deg window needs 12.7 s for 180 deg).
 """
 
 from __future__ import annotations
@@ -129,16 +131,19 @@ def fastest_turn(preset: str, window_deg: float, *, turns_deg: tuple[float, ...]
                               yaw_rate_deg_s=res["yaw_rate_deg_s"],
                               orbit_yaw_rate_deg_s=res["orbit_yaw_rate_deg_s"])
     pattern = res.pattern
+    s = pattern.startup_steps
+    rate = float(res.orbit_yaw_rate_deg_s)
+    longest = s * params.control_dt_s + max(turns_deg) / rate   # the slowest turn's ideal
+    duration_s = max(float(duration_s), longest + 3.0)
     steps = int(round(duration_s / params.control_dt_s))
     nominal = fly_schedule(params, pattern.schedule(steps))["ctrl"]
     sign = 1.0 if nominal[-1, PSI] >= 0 else -1.0
-    s = pattern.startup_steps
     psi_s = abs(float(np.degrees(nominal[s, PSI])))
-    rate = float(res.orbit_yaw_rate_deg_s)
     out: dict[str, Any] = {"preset": preset, "window_deg": float(window_deg),
                            "limit_deg_s": float(res.yaw_rate_deg_s), "orbit_deg_s": rate,
                            "startup_s": s * params.control_dt_s, "startup_yaw_deg": psi_s,
                            "tol_deg": TOLERANCE_DEG, "n_flights": int(n_flights),
+                           "duration_s": duration_s,
                            "noise_std": params.noise_std, "turns": []}
     for turn in turns_deg:
         cmd = HeadingCommand("step", sign * float(turn))

@@ -169,7 +169,9 @@ def metric_rows(groups: Groups, out: Path) -> list[dict[str, Any]]:
     """One row per run x condition x controller (learned, oracle)."""
     rows = []
     for (name, cond), rs in groups.items():
-        planner = run_config(out, rs[0][0]).get("planner", {}).get("name", "?")
+        planner = run_config(out, rs[0][0]).get("planner", {}).get("name") or next(
+            (str(row["controller"]).removeprefix("mbrl_") for _, r in rs for row in r["trials"]
+             if str(row.get("controller", "")).startswith("mbrl_")), "?")
         for ctrl, sel in (("learned", learned(rs)), ("oracle", oracle(rs))):
             rows.append({"run": name, "condition": cond, "preset": preset_of(rs),
                          "command": command_of(rs, out), "planner": planner,
