@@ -111,9 +111,11 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                 c = m.mbrl_config(run, cond, seed)
                 cost = (5.0 + c["n_robots"] * (c["n_trials"] + 1) * c["max_steps"] / 2000) * (
                     1 + 0.5 * (c["model"]["ensemble"] - 1))
+                kw = {"config": c, "references": refs, "reference_trials": m.reference_trials}
+                if run.oracle_trials is not None:       # only where set: fingerprints stay
+                    kw["oracle_trials"] = run.oracle_trials
                 units.append(Unit(f"mbrl/{run.name}/{cond}/seed{seed}", f"{mod}:mbrl_unit",
-                                  {"config": c, "references": refs,
-                                   "reference_trials": m.reference_trials}, cost=cost))
+                                  kw, cost=cost))
     return units
 
 

@@ -210,8 +210,15 @@ class MBRLRunSpec:
     references: list[str] | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     beyond: bool = False           # a beyond-the-paper run: built only when ``beyond = true``
+    oracle_trials: int | None = None  # the oracle reference flies the streams of trials
+                                      # 1..N (default 1): paired with the learned trials
 
     def __post_init__(self) -> None:
+        if self.oracle_trials is not None and (
+                isinstance(self.oracle_trials, bool) or not isinstance(self.oracle_trials, int)
+                or self.oracle_trials < 1):
+            raise ConfigError(f"mbrl.runs[{self.name}].oracle_trials must be an integer >= 1, "
+                              f"got {self.oracle_trials!r}")
         if not self.name.replace("_", "").isalnum():
             raise ConfigError(f"mbrl.runs.name must be alphanumeric/underscore: {self.name!r}")
         if not self.conditions or not self.seeds:

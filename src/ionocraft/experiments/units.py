@@ -98,7 +98,8 @@ results so that those depend only on the configuration (local == Ray == resumed)
 
 
 def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: int | None,
-              workdir: Path, resources: Resources | None = None) -> dict[str, Any]:
+              workdir: Path, resources: Resources | None = None,
+              oracle_trials: int = 1) -> dict[str, Any]:
     """One MBRL run (all trials for R robots, batched) with its reference controllers.
 
     Writes its tables, flights and models into ``workdir``; resumes from the last completed
@@ -107,6 +108,8 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
     --robot-workers`` etc.), outside the unit's fingerprint, as the records are the same:
     its ``robot_workers`` processes share each trial's robots (default: resolved from the
     environment, as :func:`~ionocraft.experiments.mbrl.run_experiment` does).
+    ``oracle_trials``: the oracle reference flies the start states and noise of trials
+    1..N (a heading run pairs it with every learned trial).
     """
     from ionocraft.experiments.mbrl import run_experiment
     from ionocraft.mbrl import MBRLConfig
@@ -130,7 +133,8 @@ def mbrl_unit(config: dict[str, Any], references: list[str], reference_trials: i
             unit_progress((n_refs + info["trial"] + 1) / total, note)
 
     run_experiment(cfg, workdir, references=references, reference_trials=reference_trials,
-                   progress=progress, resume=True, resources=resources)
+                   oracle_trials=oracle_trials, progress=progress, resume=True,
+                   resources=resources)
 
     def clean(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]

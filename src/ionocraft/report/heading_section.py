@@ -123,9 +123,14 @@ def learned(rs: list[tuple[str, dict[str, Any]]]) -> list[dict[str, Any]]:
 
 
 def oracle(rs: list[tuple[str, dict[str, Any]]]) -> list[dict[str, Any]]:
-    """The exact-model (``oracle``) reference flights, all seeds."""
-    return [row for _, r in rs for row in r.get("references", [])
+    """The exact-model (``oracle``) reference flights, all seeds: those flown with the start
+    states and noise of the learned flights' trials (a run with ``oracle_trials`` flew every
+    trial's), else all of them (trial 1's)."""
+    rows = [row for _, r in rs for row in r.get("references", [])
             if row.get("controller") == "oracle"]
+    trials = {int(row["trial"]) for row in learned(rs)}
+    twins = [row for row in rows if int(row.get("trial", 1)) in trials]
+    return twins or rows
 
 
 def flight_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
