@@ -242,3 +242,63 @@ def test_packaged_ramps_are_half_the_noise_free_limit() -> None:
         limit = _limit(o.get("preset", "paper"), 20).yaw_rate_deg_s
         rate = HeadingCommand.parse(o["heading"]).amplitude_deg
         assert rate == pytest.approx(0.5 * limit, rel=0.005), name
+
+
+# ------------------------------------------------------------------------------ command frame
+def test_command_frame_hands_on_the_error_to_the_command() -> None:
+    from ionocraft.heading import CommandFrame
+
+    seen: list[np.ndarray] = []
+
+    class Inner:
+        name = "inner"
+
+        def reset(self, index: object = None) -> None:
+            pass
+
+        def act(self, states: np.ndarray, index: np.ndarray) -> np.ndarray:
+            seen.append(states.copy())
+            return np.zeros((len(states), 4))
+
+    frame = CommandFrame(Inner(), "ramp:100", 0.01)
+    x = np.zeros((2, 12))
+    x[:, PSI] = np.radians([0.0, 179.0])
+    frame.reset(None)
+    frame.act(x, np.arange(2))
+    frame.act(x, np.arange(2))
+    # psi* one step ahead: 1 deg, then 2 deg; the error wraps (179 - 2 = 177, not -183)
+    assert np.allclose(np.degrees(seen[0][:, PSI]), [-1.0, 178.0])
+    assert np.allclose(np.degrees(seen[1][:, PSI]), [-2.0, 177.0])
+    assert np.degrees(x[0, PSI]) == 0.0                       # the caller's states untouched
+    assert np.allclose(seen[0][:, THETA], 0.0)
+
+
+def test_student_heading_input_and_its_file(tmp_path: Path) -> None:
+    """A heading student sees psi* - psi after the body rates; its file says so, and a file
+    without the entry (an older student) loads as one without the heading input."""
+    import json as _json
+
+    from ionocraft.distill.student import ActionScale, StudentNet, StudentPolicy, observe
+
+    x = np.zeros((1, 12))
+    x[0, PSI] = np.radians(-30.0)          # in the command frame: 30 deg short of psi*
+    assert observe(x, None, heading=True).shape == (1, 6)
+    assert math.degrees(observe(x, None, heading=True)[0, 5]) == pytest.approx(30.0)
+    net = StudentNet(6 + 8, (8,), torch.Generator().manual_seed(0))
+    pol = StudentPolicy.from_net(net, last_actions=2, scale=ActionScale(0.0, 7.5e-4),
+                                 control_dt_s=0.01, heading_input=True)
+    assert pol.observation_names[5] == "heading_error" and pol.n_obs == 14
+    back = StudentPolicy.load(pol.save(tmp_path / "h.policy.safetensors"))
+    assert back.heading_input and back.n_obs == 14
+    plain = StudentPolicy.from_net(StudentNet(5 + 8, (8,), torch.Generator().manual_seed(0)),
+                                   last_actions=2, scale=ActionScale(0.0, 7.5e-4),
+                                   control_dt_s=0.01)
+    from safetensors.numpy import save
+
+    meta = plain.describe()
+    meta.pop("heading_input")                                   # as an older file
+    (tmp_path / "old.policy.safetensors").write_bytes(save(
+        {k: np.ascontiguousarray(v) for k, v in plain.tensors().items()},
+        metadata={"ionocraft": _json.dumps(meta)}))
+    old = StudentPolicy.load(tmp_path / "old.policy.safetensors")
+    assert not old.heading_input and old.n_obs == 13
