@@ -302,3 +302,14 @@ def test_student_heading_input_and_its_file(tmp_path: Path) -> None:
         metadata={"ionocraft": _json.dumps(meta)}))
     old = StudentPolicy.load(tmp_path / "old.policy.safetensors")
     assert not old.heading_input and old.n_obs == 13
+
+
+def test_overshoot_of_a_half_turn_taken_the_other_way() -> None:
+    """A 180 deg step reached the negative way round (0 -> -178 deg) has not overshot."""
+    t = np.arange(301) * 0.01
+    m = flight_metrics(_flight(np.maximum(-60.0 * t, -178.0)), "step:180")
+    assert m["time_to_tol_s"][0] == pytest.approx(175 / 60, abs=0.011)
+    assert m["overshoot_deg"][0] == 0.0
+    t = np.arange(401) * 0.01
+    m = flight_metrics(_flight(np.maximum(-60.0 * t, -183.0)), "step:180")  # 3 deg past
+    assert m["overshoot_deg"][0] == pytest.approx(3.0, abs=1e-6)

@@ -123,8 +123,8 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--window must be in [{MIN_WINDOW_DEG:g}, 90) degrees, got {w}")
     if args.noise_flights < 0:
         raise ValueError(f"--noise-flights must be >= 0, got {args.noise_flights}")
-    if args.turns and (any(not 0 < a <= 360 for a in args.turns) or args.turn_flights < 1):
-        raise ValueError(f"--turns must be in (0, 360] degrees and --turn-flights >= 1, got "
+    if args.turns and (any(not 0 < a <= 180 for a in args.turns) or args.turn_flights < 1):
+        raise ValueError(f"--turns must be in (0, 180] degrees and --turn-flights >= 1, got "
                          f"{args.turns}, {args.turn_flights}")
     t0 = time.perf_counter()
     with _bar(args) as progress:

@@ -25,7 +25,9 @@ square of its amplitude, so the loop flown is the reference scaled by
 
     s = sqrt(|r_cmd| / r_max)  in [0, 1]
 
-and mirrored where sign(r_cmd) differs from the pattern's own direction. Mirroring negates
+and mirrored where sign(r_cmd) differs from the pattern's own direction (with |e| beyond
+170 deg, where either way round is about as short, e is taken the pattern's own way: the
+noise on psi would otherwise flip the loop at the start of a half turn). Mirroring negates
 roll: phi, omega_x and tau_x change sign, pitch stays, which swaps thrusters 1 <-> 2 and
 3 <-> 4 (tau_x ~ -F1 + F2 + F3 - F4 flips, tau_y ~ -F1 - F2 + F3 + F4 and the collective
 stay). The scaled loop's forces are the pattern's pair means plus s times its differential
@@ -52,6 +54,8 @@ from ionocraft.control.tracking import PatternTracking
 from ionocraft.params import N_STATES, OMEGA_X, OMEGA_Y, OMEGA_Z, PHI, PSI, THETA
 from ionocraft.rewards import HeadingReward, get_reward, wrap_angle
 
+HALF_TURN_RAD = np.radians(170.0)
+"""Beyond this heading error (rad) the loop turns its own way (module docstring)."""
 MIRROR = np.array([1, 0, 3, 2])
 """Thruster permutation that negates the roll torque and keeps pitch torque and collective."""
 
@@ -108,6 +112,9 @@ class HeadingTracking(PatternTracking):
     def scale(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Signed loop scale (k,) for states x (k, 12): s, negative where mirrored."""
         e = wrap_angle(self.reward.target_rad - x[:, PSI])
+        # about half a turn away either way round is as short: turn the pattern's own way
+        # (the noise would otherwise flip the loop's direction from step to step)
+        e = np.where(np.abs(e) > HALF_TURN_RAD, self.loop_sign * np.abs(e), e)
         drift = x[:, OMEGA_Z] * np.cos(x[:, PHI]) / np.cos(x[:, THETA])
         r_cmd = np.clip(self.gain_per_s * e + self.reward.target_rate_rad_s - drift,
                         -self.loop_rate, self.loop_rate)
@@ -155,4 +162,4 @@ class HeadingTracking(PatternTracking):
                        self.low, self.high)
 
 
-__all__ = ["MIRROR", "HeadingTracking"]
+__all__ = ["HALF_TURN_RAD", "MIRROR", "HeadingTracking"]

@@ -97,6 +97,16 @@ class DistillConfig:
         check_number("lr", self.lr, 0, 10.0, lo_open=True)
         check_number("weight_decay", self.weight_decay, 0, 1e3)
         check_number("eval_trial", self.eval_trial, 0, 2**31 - 1, integer=True)
+        if self.teacher.heading is not None:
+            from ionocraft.heading.commands import HeadingCommand
+
+            kind = HeadingCommand.parse(self.teacher.heading).kind
+            if kind in ("ramp", "sine"):
+                raise ConfigError(f"teacher.heading: a {kind} command moves; in the command's "
+                                  "frame the teacher holds 0 without the command's rate, so "
+                                  "it would not be the teacher that flew it. Distil a step, "
+                                  "staircase or hold teacher (the student learns a law of the "
+                                  "heading error)")
         if self.teacher.n_trials >= 100:
             raise ConfigError(f"teacher.n_trials: {self.teacher.n_trials} trials would reuse "
                               "the start states of DAgger's trials 100 + i; use fewer than 100")

@@ -148,8 +148,9 @@ class HeadingFastestConfig:
         if not self.windows_deg or any(not 0 < w < 90 for w in self.windows_deg):
             raise ConfigError(f"heading.windows_deg must be in (0, 90) degrees, got "
                               f"{self.windows_deg}")
-        if not self.turns_deg or any(not 0 < t <= 360 for t in self.turns_deg):
-            raise ConfigError(f"heading.turns_deg must be in (0, 360] degrees, got "
+        if not self.turns_deg or any(not 0 < t <= 180 for t in self.turns_deg):
+            raise ConfigError(f"heading.turns_deg must be in (0, 180] degrees (wrapped "
+                              f"headings: a larger turn is a shorter one the other way), got "
                               f"{self.turns_deg}")
         check_number("heading.noise_flights", self.noise_flights, 1, 100_000, integer=True)
 

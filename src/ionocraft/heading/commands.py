@@ -33,6 +33,12 @@ MAX_DEG = 3600.0
 limit; a larger number is a typo."""
 
 
+def _num(x: float) -> str:
+    """``x`` exactly (its shortest round-tripping repr), without a trailing ``.0``."""
+    r = repr(float(x))
+    return r[:-2] if r.endswith(".0") else r
+
+
 @dataclass(frozen=True)
 class HeadingCommand:
     """psi*(t) (see the module docstring). ``amplitude_deg`` is A (``ramp``: the rate R in
@@ -92,12 +98,12 @@ class HeadingCommand:
 
     @property
     def spec(self) -> str:
-        """The spec string that :meth:`parse` reads back to this command."""
-        s = {"hold": "hold", "step": f"step:{self.amplitude_deg:g}",
-             "ramp": f"ramp:{self.amplitude_deg:g}",
-             "staircase": f"staircase:{self.amplitude_deg:g}/{self.period_s:g}",
-             "sine": f"sine:{self.amplitude_deg:g}/{self.period_s:g}"}[self.kind]
-        return s + (f"@{self.start_s:g}" if self.start_s else "")
+        """The spec string that :meth:`parse` reads back to this command (numbers written
+        exactly: the shortest repr, ``90`` for 90.0)."""
+        a, t = _num(self.amplitude_deg), _num(self.period_s)
+        s = {"hold": "hold", "step": f"step:{a}", "ramp": f"ramp:{a}",
+             "staircase": f"staircase:{a}/{t}", "sine": f"sine:{a}/{t}"}[self.kind]
+        return s + (f"@{_num(self.start_s)}" if self.start_s else "")
 
     def at_deg(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """psi*(t) in deg for times t (s), any shape."""

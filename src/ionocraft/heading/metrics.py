@@ -5,9 +5,10 @@ and tol the tolerance (5 deg):
 
 * ``time_to_tol_s``: the first t >= t_0 with |e(t)| <= tol, minus t_0 (NaN: never);
 * ``overshoot_deg`` (commands that settle: hold, step): over ``overshoot_s`` (1 s) from that
-  time, the largest excursion past the final heading in the direction of the turn,
-  max(0, s wrap(psi - psi*_end)), s = sign of the step (a hold: the largest |e|); later
-  excursions are the drift that ``settled_rms_deg`` and ``held`` measure;
+  time, the largest excursion past the command on the far side from the one the robot came
+  from, max(0, -s e), s = sign of e the step before arrival (a 180 deg step may be taken
+  either way round); with no approach (within tol from t_0, as a hold) the largest |e|;
+  later excursions are the drift that ``settled_rms_deg`` and ``held`` measure;
 * ``settled_rms_deg``: sqrt(mean e^2) over t >= time_to_tol + ``settle_s`` (the steady-state
   error; NaN if the flight reaches tol too late to leave a sample);
 * ``held``: |e| <= tol at every step from time_to_tol to the flight's end (False if never
@@ -58,8 +59,6 @@ def flight_metrics(flight: Any, command: HeadingCommand | str, *,
     err = heading_error_deg(flight.states[:, :, PSI], cmd, dt)
     k0 = int(np.ceil(cmd.start_s / dt - 1e-9))
     settle_k = int(round(settle_s / dt))
-    final = float(cmd.at_deg(flight.max_steps * dt)) if cmd.settles else 0.0
-    sign = np.sign(final) if final else 0.0
     out: dict[str, NDArray[Any]] = {k: np.full(n, np.nan) for k in METRICS}
     out["held"] = np.zeros(n, dtype=bool)
     out["crashed"] = np.asarray(flight.crashed, dtype=bool)
@@ -74,8 +73,9 @@ def flight_metrics(flight: Any, command: HeadingCommand | str, *,
         after = e[k:]
         if cmd.settles:
             end = min(last[r], k + int(round(overshoot_s / dt))) + 1
-            past = np.degrees(wrap_angle(flight.states[r, k:end, PSI] - np.radians(final)))
-            out["overshoot_deg"][r] = (max(0.0, float((sign * past).max())) if sign
+            past = e[k:end]
+            s0 = float(np.sign(e[k - 1])) if k > k0 else 0.0   # the side it came from
+            out["overshoot_deg"][r] = (max(0.0, float((-s0 * past).max())) if s0
                                        else float(np.abs(past).max()))
         late = e[k + settle_k:]
         if late.size:

@@ -34,6 +34,9 @@ files and the CLI all use these."""
 SAMPLE_FREE = {"pattern": "takes its candidates from its pattern's phases x scales",
                "tracking": "samples nothing", "heading_tracking": "samples nothing"}
 """Planners that draw no candidates (n_candidates must be 0); they also take the preset."""
+HEADING_PLANNERS = ("heading_tracking", "random", "cem", "mppi")
+"""Planners that fly a heading command (``MBRLConfig.heading``): they plan on the heading
+reward, whose target follows the command."""
 
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
@@ -278,6 +281,10 @@ class MBRLConfig:
         if not is_heading:
             raise ConfigError(f"heading: a heading command is flown with the heading reward; "
                               f"set reward = 'heading@DEG' (got {self.reward!r})")
+        if self.planner.name not in HEADING_PLANNERS:
+            raise ConfigError(f"planner.name: a heading command is flown by one of "
+                              f"{HEADING_PLANNERS} (planners that read the heading reward's "
+                              f"target), got {self.planner.name!r}")
 
     def _check_model_and_training(self) -> None:
         """The network's sizes and log-variance bounds, and the training settings."""

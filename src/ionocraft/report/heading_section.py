@@ -292,8 +292,11 @@ def hold_statement(groups: Groups, res: dict[str, dict[str, Any]], out: Path) ->
         preset = preset_of(all_rs)
         cfg = run_config(out, all_rs[0][0])
         params = get_preset(preset)
-        sigma = float(cfg.get("noise_std") or params.noise_std)
+        sigma = float(params.noise_std if cfg.get("noise_std") is None else cfg["noise_std"])
         dt = float(params.control_dt_s)
+        if sigma <= 0:
+            texts.append(f"**Holding a heading** (`{name}`): flown without state noise.")
+            continue
         d = sigma ** 2 / dt                                   # rad^2/s
         walk = math.degrees(math.sqrt(d))                     # deg per sqrt(s)
         per_cond = "; ".join(f"{c}: {s['held']}/{s['flights']}" for c, s in
@@ -447,7 +450,8 @@ def heading_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) ->
     if fig is not None:
         doc.add(Figure(fig, "Heading against time, seed 0 (nominal where run), last trial: "
                             "the command (black dashed), three learned flights, three "
-                            "exact-model (oracle) flights, and (steps) the noise-free fastest "
+                            "exact-model (oracle) flights (trial 1's start states and noise: "
+                            "the run keeps those flights), and (steps) the noise-free fastest "
                             "90 deg turn of the 20 deg window, (ramps) that window's yaw "
                             "limit; the grey band is +-5 deg about the final heading."))
 
