@@ -306,3 +306,85 @@ def get_preset(name: str | IonocraftParams, **overrides: Any) -> IonocraftParams
             raise ValueError(f"unknown inertia_set {inertia_set!r}; choose from {sorted(TABLE_I)}")
         params = params.with_inertia_set(inertia_set)
     return params.replace(**overrides) if overrides else params
+
+
+# ------------------------------------------------------------------------ the robot table
+ROBOT_TABLE_CHOICES: dict[str, tuple[str, ...]] = {"integrator": ("rk4", "euler"),
+                                                   "inertia_set": tuple(TABLE_I)}
+"""The robot-table keys that take a name, and the names each takes."""
+
+
+def robot_table_keys() -> tuple[str, ...]:
+    """The keys of a robot table: every :class:`IonocraftParams` field but ``name``,
+    ``description`` and ``extra``, plus ``inertia_set`` (a Table I column by name)."""
+    skip = ("name", "description", "extra")
+    return tuple(f.name for f in dataclasses.fields(IonocraftParams)
+                 if f.name not in skip) + ("inertia_set",)
+
+
+def _plain(value: Any) -> Any:
+    """NumPy scalars and arrays as Python values (an env's kwargs may hold them)."""
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def check_robot_overrides(table: Any, where: str = "robot") -> dict[str, Any]:
+    """A robot table checked key by key, returned with its values in the fields' own types
+    (tuples for ``beta``, ``planner_force_range_N``, ``inertia_kg_m2``; floats where the field
+    is a float).
+
+    Keys: :func:`robot_table_keys`. Values: the field's type (floats finite, integers,
+    booleans, tuples of the field's length, the names of :data:`ROBOT_TABLE_CHOICES`).
+    ``inertia_set`` and ``inertia_kg_m2`` exclude each other. Every problem is a
+    :class:`~ionocraft.runtime.config.ConfigError` (a ``ValueError``) naming ``where.KEY``;
+    the values' ranges are checked when the parameters are built (:func:`robot_params`).
+    """
+    from typing import get_type_hints
+
+    from ionocraft.runtime.config import ConfigError, parse_value
+
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {type(table).__name__}")
+    known = robot_table_keys()
+    unknown = sorted(str(k) for k in set(table) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) "
+                          f"{', '.join(f'{where}.{k}' for k in unknown)}; known: {list(known)}")
+    hints = {**get_type_hints(IonocraftParams), "inertia_set": str}
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        name = f"{where}.{key}"
+        out[key] = parse_value(_plain(value), hints[key], name)
+        choices = ROBOT_TABLE_CHOICES.get(key)
+        if choices is not None and out[key] not in choices:
+            raise ConfigError(f"{name}: must be one of {list(choices)}, got {out[key]!r}")
+    if "inertia_set" in out and "inertia_kg_m2" in out:
+        raise ConfigError(f"{where}: give {where}.inertia_set or {where}.inertia_kg_m2, "
+                          "not both")
+    return out
+
+
+def robot_params(preset: str | IonocraftParams, table: Any = None,
+                 where: str = "robot") -> IonocraftParams:
+    """``get_preset(preset, **table)`` after :func:`check_robot_overrides`; a value out of
+    its range is a ``ConfigError`` naming ``where.KEY`` (or ``where`` alone for a bad
+    combination, e.g. a planner force range above the changed maximum force)."""
+    from ionocraft.runtime.config import ConfigError
+
+    checked = check_robot_overrides({} if table is None else table, where)
+    if not checked:
+        return get_preset(preset)
+    base = get_preset(preset)
+    try:
+        return get_preset(base, **checked)
+    except ValueError as exc:
+        culprits = []
+        for key, value in checked.items():
+            try:
+                get_preset(base, **{key: value})
+            except ValueError:
+                culprits.append(f"{where}.{key}")
+        raise ConfigError(f"{', '.join(culprits) or where}: {exc}") from None

@@ -7,6 +7,8 @@ Example (the paper's learning curve, one condition)::
 
 Writes trials.csv, references.csv, summary.csv, config.json, flights/ and models/ into
 ``--out`` (see :mod:`ionocraft.runs`) and draws the figures from those files.
+The robot is the preset with the ``robot`` table's overrides (``--set robot.mass_kg=6e-5``,
+``--set robot.inertia_set=imu_5mm_x_error``; see :func:`ionocraft.params.robot_params`).
 ``--replot DIR [DIR ...]`` redraws figures from finished runs without running anything, and
 with several folders also compares them (a table and ``figures/mbrl_comparison.png``).
 An interrupted run continues where it stopped when the same command is given again (the
@@ -166,7 +168,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="any configuration key, dotted, e.g. --set planner.name=cem --set "
                         "train.lr=1e-3 --set planner.force_range_N=[0,5e-4] (repeatable; "
                         "JSON values, else a string; applied after the flags above, a table "
-                        "merged into them); "
+                        "merged into them); the robot flown: --set robot.KEY=VALUE, any "
+                        "parameter of the preset, e.g. --set robot.inertia_set=imu_5mm_x_error "
+                        "--set robot.beta_spread=0.1; "
                         "--print-config lists the keys")
     p.add_argument("--print-config", action="store_true",
                    help="print the effective configuration (JSON, every key) and exit")

@@ -192,6 +192,10 @@ class PatternTracking:
             (:func:`~ionocraft.control.periodic.orbit_phase`; no start-up): a law of the
             state alone, which a student that sees no clock can learn from (distillation).
         collective, preset: which limit pattern; ``low``/``high``: the force range (N).
+            ``preset`` is the nominal robot the controller is designed on (hover force,
+            lever arm, nominal inertia, the pattern): in an MBRL run it is the preset by
+            name, without the run's ``robot`` table, as a hand-designed controller knows
+            only the nominal robot (the identification measures the flown one).
         horizon, rng, device: accepted for the planner interface and ignored (the
             identification is one step; the controller draws nothing).
     """

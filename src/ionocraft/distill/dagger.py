@@ -213,7 +213,8 @@ def distill(config: DistillConfig, *, model: Any = None,
                     provenance={"method": method, "iteration": i, "labels": len(obs),
                                 "preset": s.tc.preset, "condition": s.tc.condition,
                                 "seed": s.tc.seed, "teacher_planner": s.tc.planner.name,
-                                "teacher_oracle": s.tc.oracle})
+                                "teacher_oracle": s.tc.oracle,
+                                **({"robot": dict(s.tc.robot)} if s.tc.robot else {})})
                 fl = s.evaluate(student)
                 row = {"method": method, "size": name, "iteration": i, "beta": beta,
                        "labels": int(len(obs)), "train_loss": loss,

@@ -31,6 +31,11 @@ reset              at rest at the origin; with ``variation=True`` a new robot pe
                    (I_xx, I_yy each x U(0.85, 1.15); beta spread per preset) and initial
                    roll/pitch U(+-a) (a = pi/16 ``paper``, 22.5 deg ``physical``);
                    ``options={"state": x0}`` starts from the (12,) state ``x0`` instead
+robot              ``robot={...}``: overrides of the preset's parameters (any
+                   ``IonocraftParams`` field but ``name``/``description``, plus
+                   ``inertia_set``: a Table I column), e.g. ``robot={"inertia_set":
+                   "imu_5mm_x_error", "beta_spread": 0.1}``, the same table (and check) as
+                   an MBRL config's ``[robot]`` (:func:`ionocraft.params.robot_params`)
 info               reset: ``inertia_kg_m2`` (3, 3). step: ``forces_N`` (4,) the forces the
                    robot made (N), ``crashed`` (bool). The vector env batches these the way
                    ``gymnasium.vector.SyncVectorEnv`` does: each key an array over robots
@@ -52,7 +57,8 @@ numbers (strings, complex, bool, objects) or an unknown keyword argument of the 
 ``ValueError`` for a NaN/inf action, a wrong action shape ((4,), or (num_envs, 4) for the
 vector env), a NaN/negative ``noise_std``, a ``crash_angle_deg`` outside (0, 90), a
 ``max_steps``/``num_envs`` that is not an integer >= 1, an unknown preset, reward,
-actuation, backend, ``obs_dtype``, ``render_mode`` or reset option.
+actuation, backend, ``obs_dtype``, ``render_mode``, reset option or ``robot`` key (named
+``robot.KEY``, as a bad value there is).
 
 ``ionocraft/IonocraftHeading-v0`` (:class:`IonocraftHeadingEnv`) is the goal-conditioned
 commanded-heading task on the same robot: a Dict observation (``observation``: the 12 states

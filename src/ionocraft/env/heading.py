@@ -125,7 +125,7 @@ class IonocraftHeadingEnv(gym.Env[Obs, NDArray[Any]]):
 
     Args:
         preset, actuation, variation, noise_std, max_steps, crash_angle_deg, backend,
-            obs_dtype, normalize_actions, render_mode: as :class:`IonocraftEnv`.
+            obs_dtype, normalize_actions, render_mode, robot: as :class:`IonocraftEnv`.
         command: a :class:`~ionocraft.heading.HeadingCommand` or its spec string
             (``"step:90"``, ``"ramp:19.6"``, ``"sine:30/4"``, ``"staircase:45/2"``,
             ``"hold"``), followed every episode; ``None`` (default): a new step per
@@ -144,14 +144,15 @@ class IonocraftHeadingEnv(gym.Env[Obs, NDArray[Any]]):
                  variation: bool = False, noise_std: float | None = None,
                  max_steps: int | None = None, crash_angle_deg: float | None = None,
                  backend: str = "numba", obs_dtype: DTypeLike = np.float64,
-                 normalize_actions: bool = False, render_mode: str | None = None) -> None:
+                 normalize_actions: bool = False, render_mode: str | None = None,
+                 robot: dict[str, Any] | None = None) -> None:
         self._fixed_command = _command(command)
         self.window_rad = _window_rad(window_deg)
         self.flight = IonocraftEnv(
             preset, actuation=actuation, reward="yaw", variation=variation,
             noise_std=noise_std, max_steps=max_steps, crash_angle_deg=crash_angle_deg,
             backend=backend, obs_dtype=obs_dtype, normalize_actions=normalize_actions,
-            render_mode=render_mode)
+            render_mode=render_mode, robot=robot)
         """The :class:`IonocraftEnv` that flies the robot (its reward is not used)."""
         self.command: HeadingCommand | None = self._fixed_command
         self.metadata = self.flight.metadata

@@ -46,6 +46,10 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
             onto the actuation range (``-1 -> low``, ``+1 -> high``); ``False`` (default):
             actions in actuation units.
         render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (see :meth:`render`).
+        robot: overrides of the preset's parameters, the robot table of an MBRL config
+            (:func:`ionocraft.params.robot_params`), e.g. ``{"inertia_set":
+            "imu_5mm_x_error"}`` or ``{"mass_kg": 6e-5, "beta_spread": 0.1}``; an unknown
+            key or a bad value is a ``ValueError`` naming ``robot.KEY``. Default: none.
 
     ``metadata["render_fps"]`` is the control rate, 1 / ``control_dt_s`` (100 for the
     presets' 10 ms step): one frame per step, so a video written at that rate (e.g. by
@@ -59,9 +63,10 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
                  variation: bool = False, noise_std: float | None = None,
                  max_steps: int | None = None, crash_angle_deg: float | None = None,
                  backend: str = "numba", obs_dtype: DTypeLike = np.float64,
-                 normalize_actions: bool = False, render_mode: str | None = None) -> None:
+                 normalize_actions: bool = False, render_mode: str | None = None,
+                 robot: dict[str, Any] | None = None) -> None:
         self._configure(preset, actuation, reward, variation, noise_std, max_steps,
-                        crash_angle_deg, backend, obs_dtype, normalize_actions)
+                        crash_angle_deg, backend, obs_dtype, normalize_actions, robot)
         self.render_mode = _render_mode(render_mode, RENDER_MODES)
         fps = 1.0 / self.params.control_dt_s
         self.metadata = {**type(self).metadata,

@@ -16,7 +16,7 @@ from ionocraft.env.checks import (
     _obs_dtype,
     _positive_int,
 )
-from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams, get_preset
+from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams, robot_params
 from ionocraft.rewards import Reward, get_reward
 from ionocraft.robots import RobotBatch, initial_states
 from ionocraft.sim import BACKENDS
@@ -32,8 +32,8 @@ class _Task:
     def _configure(self, preset: str | IonocraftParams, actuation: str, reward: str | Reward,
                    variation: bool, noise_std: float | None, max_steps: int | None,
                    crash_angle_deg: float | None, backend: str, obs_dtype: DTypeLike,
-                   normalize_actions: bool) -> None:
-        self.params = get_preset(preset)
+                   normalize_actions: bool, robot: dict[str, Any] | None = None) -> None:
+        self.params = robot_params(preset, robot, "robot")
         low, high = action_bounds(actuation, self.params)  # validates actuation
         self.actuation = actuation
         self.reward_fn = get_reward(reward)

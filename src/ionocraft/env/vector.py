@@ -39,7 +39,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
     KEYWORDS = ("num_envs", "preset", "actuation", "reward", "variation", "noise_std",
                 "max_steps", "max_episode_steps", "crash_angle_deg", "backend", "obs_dtype",
-                "normalize_actions", "render_mode")
+                "normalize_actions", "render_mode", "robot")
 
     def __init__(self, num_envs: int = 1, preset: str | IonocraftParams = DEFAULT_PRESET, *,
                  actuation: str = "force", reward: str | Reward = "sliding",
@@ -47,7 +47,8 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
                  max_steps: int | None = None, max_episode_steps: int | None = None,
                  crash_angle_deg: float | None = None, backend: str = "numba",
                  obs_dtype: DTypeLike = np.float64, normalize_actions: bool = False,
-                 render_mode: str | None = None, **unknown: Any) -> None:
+                 render_mode: str | None = None, robot: dict[str, Any] | None = None,
+                 **unknown: Any) -> None:
         if unknown:
             hints = [f"{k!r} (did you mean {close[0]!r}?)" if close else repr(k)
                      for k in sorted(unknown)
@@ -58,7 +59,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
         if max_steps is None and max_episode_steps is not None and max_episode_steps != -1:
             max_steps = _positive_int("max_episode_steps", max_episode_steps)
         self._configure(preset, actuation, reward, variation, noise_std, max_steps,
-                        crash_angle_deg, backend, obs_dtype, normalize_actions)
+                        crash_angle_deg, backend, obs_dtype, normalize_actions, robot)
         if max_steps is None and max_episode_steps == -1:
             self.max_steps = None
         self.render_mode = _render_mode(render_mode, ())

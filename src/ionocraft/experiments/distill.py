@@ -129,6 +129,7 @@ def distill_experiment(config: dict[str, Any], workdir: Path) -> dict[str, Any]:
     return {"preset": tc.preset, "condition": tc.condition, "seed": tc.seed,
             "reward": tc.reward, "planner": tc.planner.name, "oracle": tc.oracle,
             **({"heading": tc.heading} if tc.heading is not None else {}),
+            **({"robot": dict(tc.robot)} if tc.robot else {}),
             "n_train": cfg.n_train, "n_test": cfg.n_test, "max_steps": tc.max_steps,
             "teacher": teacher, "students": students, "curves": res.curves,
             "costs": costs, "traces": traces}

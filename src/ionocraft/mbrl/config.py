@@ -9,7 +9,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ionocraft.models import ModelConfig, TrainConfig, get_profile
-from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams, get_preset
+from ionocraft.params import (
+    N_ACTIONS,
+    N_STATES,
+    IonocraftParams,
+    check_robot_overrides,
+    get_preset,
+    robot_params,
+)
 from ionocraft.planners import PLANNERS
 from ionocraft.rewards import get_reward
 
@@ -160,6 +167,13 @@ class MBRLConfig:
     other presets (the ``physical`` robot turns > 5 deg per step in every flight that
     tumbles, so the rule would re-fly every crash). Applies to the learning trials, not to
     reference flights.
+    robot: the robot table, overrides of the preset's parameters
+    (:func:`ionocraft.params.robot_params`): any :class:`~ionocraft.params.IonocraftParams`
+    field but ``name``/``description``, plus ``inertia_set`` (a Table I column), e.g.
+    ``{"inertia_set": "imu_5mm_x_error", "beta_spread": 0.1}``; empty (default) = the preset.
+    The simulator, the robots, the oracle and the references fly :attr:`params` (the
+    overridden robot); the ``pattern``, ``tracking`` and ``heading_tracking`` planners are
+    designed on the preset's nominal robot (by name). ``noise_std`` goes in one place only.
 
     Every value is checked when the config is made (types, NaN, ranges, the upper bounds in
     :attr:`LIMITS`, the planner's options), each problem a
@@ -188,6 +202,7 @@ class MBRLConfig:
     refly_jump_deg: float | None = None
     refly_attempts: int = 10
     heading: str | None = None
+    robot: dict[str, Any] = field(default_factory=dict)
 
     LIMITS = {"n_robots": 100_000, "n_trials": 10_000, "max_steps": 10_000_000,
               "refly_attempts": 1_000, "seed": 2**63 - 1, "noise_std": 10.0,
@@ -247,6 +262,7 @@ class MBRLConfig:
             object.__setattr__(self, "refly_jump_deg", 5.0 if self.preset == "paper" else 0.0)
         check_number("refly_jump_deg", self.refly_jump_deg, 0, lim["refly_jump_deg"])
         self._check_heading()
+        self._check_robot()
         if self.planning_dtype not in PLANNING_DTYPES:
             raise ConfigError(f"planning_dtype: must be one of {', '.join(PLANNING_DTYPES)}, "
                               f"got {self.planning_dtype!r}")
@@ -278,6 +294,17 @@ class MBRLConfig:
         if not is_heading:
             raise ConfigError(f"heading: a heading command is flown with the heading reward; "
                               f"set reward = 'heading@DEG' (got {self.reward!r})")
+
+    def _check_robot(self) -> None:
+        """The robot table, key by key (its values in the fields' own types, tuples for
+        lists), and the parameters it makes; ``noise_std`` not set in both places."""
+        from ionocraft.runtime.config import ConfigError
+
+        object.__setattr__(self, "robot", check_robot_overrides(self.robot, "robot"))
+        if "noise_std" in self.robot and self.noise_std is not None:
+            raise ConfigError("robot.noise_std: the noise is set twice (noise_std and "
+                              "robot.noise_std); give one")
+        robot_params(self.preset, self.robot, "robot")
 
     def _check_model_and_training(self) -> None:
         """The network's sizes and log-variance bounds, and the training settings."""
@@ -342,7 +369,8 @@ class MBRLConfig:
 
     @property
     def params(self) -> IonocraftParams:
-        p = get_preset(self.preset)
+        """The robot flown: the preset with the robot table and ``noise_std`` applied."""
+        p = robot_params(self.preset, self.robot)
         return p if self.noise_std is None else p.replace(noise_std=self.noise_std)
 
     @property
@@ -396,11 +424,14 @@ class MBRLConfig:
                 "ionocraft mbrl --memory-limit-gb; 0 = no check)")
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values; ``heading`` only when set (a yaw-task run's dict is as before)."""
+        """Plain values; ``heading`` only when set and ``robot`` only when not empty (a
+        yaw-task run on a preset's robot has the dict, and the fingerprints, of before)."""
         d = asdict(self)
         d["model"] = self.model.to_dict()
         if d["heading"] is None:
             del d["heading"]
+        if not d["robot"]:
+            del d["robot"]
         return d
 
     @classmethod

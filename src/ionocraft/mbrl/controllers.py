@@ -157,7 +157,9 @@ def planner_controller(config: MBRLConfig, model: Any,
 
 
 def make_planner(config: MBRLConfig, model: Any, generators: Sequence[torch.Generator]) -> Any:
-    """The configured planner over ``model`` (learned or true dynamics)."""
+    """The configured planner over ``model`` (learned or true dynamics). The sample-free
+    planners (``pattern``, ``tracking``, ``heading_tracking``) get the preset by name: they
+    are designed on the nominal robot, not on the ``robot`` table's."""
     pc = config.planner
     lo, hi = config.force_range_N
     common: dict[str, Any] = {"horizon": pc.horizon, "rng": list(generators),

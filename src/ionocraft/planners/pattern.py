@@ -53,7 +53,9 @@ class PatternShooting(SamplingPlanner):
         pattern: one period (P, 4) of forces in N; None: the yaw-limit pattern of
             ``window_deg`` and ``collective`` for ``preset`` (:func:`limit_pattern`).
         scales: differential-thrust scales s > 0 tried at every phase.
-        window_deg, collective, preset: which limit pattern (with ``pattern=None``).
+        window_deg, collective, preset: which limit pattern (with ``pattern=None``),
+            found on the preset's nominal robot (an MBRL run's ``robot`` table does not
+            reach it).
     """
 
     def __init__(self, model: Any, reward: str | Reward = "progress@20", *,

@@ -219,6 +219,13 @@ def check_value(value: Any, tp: Any, key: str) -> None:
     _typed(value, tp, key, parse=False)
 
 
+def parse_value(value: Any, tp: Any, key: str) -> Any:
+    """One value of parsed data (TOML / JSON) checked against the type annotation ``tp`` and
+    returned converted, as :func:`from_dict` does for each field: lists become tuples where
+    ``tp`` says tuple, integers floats where it says float; NaN and inf are refused."""
+    return _typed(value, tp, key, parse=True)
+
+
 def _np_bool() -> type:
     try:
         import numpy as np
