@@ -123,13 +123,7 @@ class HeadingTracking(PatternTracking):
 
     def plan(self, states: ArrayLike, index: ArrayLike | None = None) -> NDArray[np.float64]:
         """Forces (k, 4) in N for states (k, 12) of robots ``index``; one control step."""
-        x = np.atleast_2d(np.asarray(states, dtype=float))
-        idx = (np.arange(len(x)) if index is None
-               else np.asarray(index, dtype=np.int64).reshape(-1))
-        if x.shape != (len(idx), N_STATES):
-            raise ValueError(f"states must be ({len(idx)}, {N_STATES}), got shape {x.shape}")
-        if self._forces is None:
-            self._prepare()
+        x, idx = self._inputs(states, index)
         assert self.gain_ratio is not None
         signed = self.scale(x)
         s, mirrored = np.abs(signed), signed < 0

@@ -459,8 +459,8 @@ class PatternTracking:
         if self._forces is not None:
             self._reset_feedback()
 
-    def plan(self, states: ArrayLike, index: ArrayLike | None = None) -> NDArray[np.float64]:
-        """Forces (k, 4) in N for states (k, 12) of robots ``index``; one control step."""
+    def _inputs(self, states: ArrayLike, index: ArrayLike | None) -> tuple[Any, Any]:
+        """A plan's states (k, 12) and robots (k,), checked; prepared on the first plan."""
         x = np.atleast_2d(np.asarray(states, dtype=float))
         idx = (np.arange(len(x)) if index is None
                else np.asarray(index, dtype=np.int64).reshape(-1))
@@ -468,6 +468,11 @@ class PatternTracking:
             raise ValueError(f"states must be ({len(idx)}, {N_STATES}), got shape {x.shape}")
         if self._forces is None:
             self._prepare()
+        return x, idx
+
+    def plan(self, states: ArrayLike, index: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Forces (k, 4) in N for states (k, 12) of robots ``index``; one control step."""
+        x, idx = self._inputs(states, index)
         assert self._forces is not None and self._ref is not None
         assert self._torques is not None and self.gain_ratio is not None
         assert self.pattern is not None
