@@ -46,7 +46,19 @@ def test_committed_mbrl_rows_hold_the_typed_columns():
         for row in res["trials"]:
             assert must <= set(row), sorted(row)
         for row in res["references"]:
-            assert must <= set(row) <= set(records.REFERENCE_ROW_COLUMNS), sorted(row)
+            assert must <= set(row) <= (set(records.REFERENCE_ROW_COLUMNS)
+                                        | set(records.HEADING_COLUMNS)), sorted(row)
+
+
+def test_heading_columns_are_the_heading_metrics():
+    import numpy as np
+
+    from ionocraft.heading.metrics import record_columns
+    from ionocraft.rollout import Rollout
+
+    fl = Rollout(np.zeros((1, 3, 12)), np.zeros((1, 2, 4)), np.full((1, 2), -1),
+                 np.array([2]), np.array([3]), 0.01, 2)
+    assert tuple(record_columns(fl, "step:90")) == records.HEADING_COLUMNS
 
 
 def test_committed_yaw_limit_rows_are_yaw_limit_rows():

@@ -133,6 +133,10 @@ TRIAL_ROW_COLUMNS: tuple[str, ...] = tuple(TrialRow.__annotations__)
 """Every listed column of a trial row, in the order trials.csv holds them."""
 REFERENCE_ROW_COLUMNS: tuple[str, ...] = tuple(ReferenceRow.__annotations__)
 """Every column of a reference row, in the order references.csv holds them."""
+HEADING_COLUMNS: tuple[str, ...] = ("heading_time_to_tol_s", "heading_overshoot_deg",
+                                    "heading_settled_rms_deg", "heading_held")
+"""The columns that the trial and reference rows of a heading run add after the flight
+metrics (:func:`ionocraft.heading.metrics.record_columns`: s, deg, deg, 1.0 / 0.0)."""
 
 Record = TrialRow | ReferenceRow
 """A row :func:`ionocraft.mbrl.stats.summarize` reads: a trial's or a reference's."""
