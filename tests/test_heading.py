@@ -313,3 +313,26 @@ def test_overshoot_of_a_half_turn_taken_the_other_way() -> None:
     t = np.arange(401) * 0.01
     m = flight_metrics(_flight(np.maximum(-60.0 * t, -183.0)), "step:180")  # 3 deg past
     assert m["overshoot_deg"][0] == pytest.approx(3.0, abs=1e-6)
+
+
+def test_a_heading_runs_console_line() -> None:
+    """`ionocraft mbrl --heading` prints each trial's and reference's heading measures."""
+    import io
+
+    from rich.console import Console
+
+    from ionocraft.commands.mbrl import _progress_printer
+    from ionocraft.heading.metrics import records_line
+
+    rows = [{"heading_time_to_tol_s": t, "heading_settled_rms_deg": 2.0, "heading_held": h,
+             "crashed": c} for t, h, c in ((1.0, 1.0, False), (3.0, 0.0, False),
+                                           (float("nan"), 0.0, True))]
+    line = records_line(rows)
+    assert line == ("heading: median time to 5 deg 2.00 s (2/3 arrived), median settled RMS "
+                    "2.00 deg, held 33 %, crashed 1/3")
+    buf = io.StringIO()
+    show = _progress_printer(Console(file=buf, width=200))
+    show("reference", {"kind": "oracle", "heading": line, "summary": [
+        {"controller": "oracle", "trial": 1, "n": 3, "median": 5.0, "max": 6.0,
+         "crash_rate": 0.0}]})
+    assert "reference oracle" in buf.getvalue() and line in buf.getvalue()

@@ -353,8 +353,12 @@ def _progress_printer(console: Any) -> Callable[[str, dict[str, Any]], None]:
             return
         if event == "reference":
             console.print(reference_line(info["summary"]))
+            if "heading" in info:
+                console.print(f"  {info['heading']}")
             return
         console.print(_trial_table(info))
+        if "heading" in info:       # a heading run: its own measures, not only yaw rates
+            console.print(f"  {info['heading']}")
 
     return progress
 

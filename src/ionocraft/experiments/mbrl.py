@@ -229,8 +229,13 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
         write_csv(layout.references, ref_records)
         _atomic_write(layout.run_info, json.dumps(info, indent=2))
         if progress:
-            progress("reference", {"kind": kind, "summary": summarize(
-                [r for r in ref_records if r["controller"] == kind])})
+            mine = [r for r in ref_records if r["controller"] == kind]
+            ev: dict[str, Any] = {"kind": kind, "summary": summarize(mine)}
+            if config.heading is not None:
+                from ionocraft.heading.metrics import records_line
+
+                ev["heading"] = records_line(mine)
+            progress("reference", ev)
 
     t_start = time.perf_counter()
 
@@ -244,8 +249,13 @@ def _run_locked(config: MBRLConfig, out: Path, references: list[str],
         info["wall_s"][f"trial_{res.trial}"] = time.perf_counter() - t_start
         _atomic_write(layout.run_info, json.dumps(info, indent=2))
         if progress:
-            progress("trial", {"trial": res.trial, "train_s": res.train_s,
-                               "summary": summarize(res.records)})
+            event: dict[str, Any] = {"trial": res.trial, "train_s": res.train_s,
+                                     "summary": summarize(res.records)}
+            if config.heading is not None and res.trial > 0:
+                from ionocraft.heading.metrics import records_line
+
+                event["heading"] = records_line(res.records)
+            progress("trial", event)
 
     if not ref_records:
         write_csv(layout.references, [])

@@ -95,6 +95,22 @@ def record_columns(flight: Any, command: HeadingCommand | str) -> dict[str, NDAr
             if k not in ("crashed", "max_attitude_deg")}
 
 
+def records_line(rows: Any) -> str:
+    """One line over MBRL records with the ``heading_*`` columns (a trial's robots): the
+    median time to 5 deg (and how many arrived), the median settled RMS error, the share
+    held, the crashes."""
+    t = np.array([float(r[RECORD_PREFIX + "time_to_tol_s"]) for r in rows])
+    rms = np.array([float(r[RECORD_PREFIX + "settled_rms_deg"]) for r in rows])
+    held = np.array([float(r[RECORD_PREFIX + "held"]) for r in rows])
+    crashed = sum(bool(r.get("crashed")) for r in rows)
+    ok = np.isfinite(t)
+    med_t = f"{np.median(t[ok]):.2f} s" if ok.any() else "never"
+    med_r = f"{np.median(rms[np.isfinite(rms)]):.2f} deg" if np.isfinite(rms).any() else "-"
+    return (f"heading: median time to {TOLERANCE_DEG:g} deg {med_t} ({int(ok.sum())}/{len(t)} "
+            f"arrived), median settled RMS {med_r}, held {100 * float(np.mean(held)):.0f} %, "
+            f"crashed {crashed}/{len(t)}")
+
+
 def summarise(metrics: dict[str, NDArray[Any]]) -> dict[str, float]:
     """Medians over flights (NaN-free parts), the share reaching tol and holding it, and the
     crash count."""
@@ -116,4 +132,4 @@ def summarise(metrics: dict[str, NDArray[Any]]) -> dict[str, float]:
 
 
 __all__ = ["METRICS", "RECORD_PREFIX", "SETTLE_S", "TOLERANCE_DEG", "flight_metrics",
-           "heading_error_deg", "record_columns", "summarise"]
+           "heading_error_deg", "record_columns", "records_line", "summarise"]
