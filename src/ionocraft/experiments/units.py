@@ -163,9 +163,9 @@ def heading_traces(layout: Any, cfg: Any, references: list[str]) -> dict[str, An
     from ionocraft.runs import load_flights
 
     def cut(path: Any) -> list[list[float | None]]:
-        psi = np.degrees(np.unwrap(np.nan_to_num(
+        psi = np.degrees(np.unwrap(
             load_flights(path).states[:HEADING_TRACE_ROBOTS, ::HEADING_TRACE_EVERY, PSI],
-            nan=np.nan), axis=1))
+            axis=1))
         return [[None if not np.isfinite(v) else round(float(v), 2) for v in row]
                 for row in psi]
 

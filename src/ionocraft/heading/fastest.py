@@ -37,16 +37,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ionocraft.control.periodic import PeriodicPatternController
+from ionocraft.control.yaw_limit.verify import feedback_frequency
 from ionocraft.heading.commands import HeadingCommand
 from ionocraft.heading.metrics import TOLERANCE_DEG, flight_metrics
 from ionocraft.params import PSI, IonocraftParams, get_preset
 
 TURNS_DEG = (90.0, 180.0)
-
-
-def cruise_frequency(params: IonocraftParams) -> float:
-    """w_n (rad/s) of the PD loop around the pattern (that of ``robustness``)."""
-    return 4.0 if params.lever_arm_applied_twice else 40.0
 
 
 def brake_frequency(params: IonocraftParams) -> float:
@@ -62,7 +58,7 @@ class TurnController:
     def __init__(self, params: IonocraftParams, pattern: Any, nominal: NDArray[np.float64],
                  n_robots: int, turn_rad: float, *, tol_deg: float = TOLERANCE_DEG,
                  natural_frequency_rad_s: float | None = None) -> None:
-        wn = cruise_frequency(params) if natural_frequency_rad_s is None else (
+        wn = feedback_frequency(params) if natural_frequency_rad_s is None else (
             natural_frequency_rad_s)
         n = len(nominal) - 1
         self.cruise = PeriodicPatternController(pattern.schedule(n), nominal, params,
@@ -182,5 +178,5 @@ def fastest_turn(preset: str, window_deg: float, *, turns_deg: tuple[float, ...]
     return out
 
 
-__all__ = ["TURNS_DEG", "TurnController", "brake_frequency", "cruise_frequency",
+__all__ = ["TURNS_DEG", "TurnController", "brake_frequency",
            "fastest_turn", "limit_pattern_result"]

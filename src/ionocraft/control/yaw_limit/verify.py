@@ -111,6 +111,12 @@ def loop_stats(ctrl: NDArray[np.float64], sub: NDArray[np.float64], period_steps
             "period_s": p * control_dt_s}
 
 
+def feedback_frequency(params: IonocraftParams) -> float:
+    """The default w_n (rad/s) of the PD tracking around a pattern: 4 on ``paper`` (its
+    doubled lever arm makes the attitude slow), 40 on ``physical``."""
+    return 4.0 if params.lever_arm_applied_twice else 40.0
+
+
 def noisy_flights(params: IonocraftParams, ctl: PeriodicPatternController, n_flights: int,
                   seed: int, steps: int) -> Rollout:
     """``n_flights`` nominal robots flown from rest under ``ctl`` and the preset's state
@@ -166,7 +172,7 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
         raise ValueError(f"n_flights must be >= 1, got {n_flights}")
     wn = natural_frequency_rad_s
     if wn is None:
-        wn = 4.0 if params.lever_arm_applied_twice else 40.0
+        wn = feedback_frequency(params)
     forces = pattern.schedule(n)
     nominal = fly_schedule(params, forces)["ctrl"]
     t = n * params.control_dt_s
@@ -184,5 +190,5 @@ def robustness(params: IonocraftParams, pattern: PeriodicPattern, n_flights: int
     return out
 
 
-__all__ = ["ScheduleReplay", "flight_stats", "fly_schedule", "loop_stats", "noisy_flights",
-           "robustness"]
+__all__ = ["ScheduleReplay", "feedback_frequency", "flight_stats", "fly_schedule", "loop_stats",
+           "noisy_flights", "robustness"]
