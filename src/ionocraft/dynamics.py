@@ -20,13 +20,36 @@ Mixing (paper eq. forces), with a the torque arm (``IonocraftParams.torque_arm_m
     F_z = F_1 + F_2 + F_3 + F_4,   tau_z = 0,
     tau_y = a (-F_1 - F_2 + F_3 + F_4),   tau_x = a (-F_1 + F_2 + F_3 - F_4).
 
+Effects the paper did not model (each zero, i.e. off, by default; a zero coefficient adds an
+exact zero, so a robot without them integrates bit for bit as before):
+
+* drag, linear in the body velocities (c_v per body axis, N s/m; c_w, N m s/rad):
+  ``v' += -c_v v / m`` and ``tau += -c_w omega``;
+* a centre-of-mass offset r (m, body frame, from the thrusters' centre). The equations are
+  written about the centre of mass, so each thruster's lever arm p_k becomes p_k - r and the
+  thrust's torque gains ``-r x [0, 0, F_z]`` = ``[-r_y F_z, r_x F_z, 0]``. Gravity acts at
+  the centre of mass and makes no torque about it; about the thrusters' centre the same
+  physics reads as gravity's torque r x m g, which this term balances at hover
+  (F_z = m g). The inertia about the offset centre of mass is the robot's own
+  (``inertia_kg_m2``; :func:`ionocraft.effects.imu_offset` moves both together, as in
+  Table I's "IMU 5mm x-error" column);
+* the power tether: a torsional spring and damper about the inertial vertical plus a random
+  torque tau_r (N m) held over the control step (drawn by the simulator):
+  ``tau_I = -k_t psi - c_t psi' + tau_r``, applied in the body frame as
+  ``tau += tau_I Q_B/I^T e_z = tau_I [q_20, q_21, q_22]``.
+
+The thrusters' own lag and dead zone act on the forces before they enter these equations
+(:mod:`ionocraft.thrust`, applied by :class:`ionocraft.sim.BatchSimulator`).
+
 ``rhs_into`` holds the equations once. It is written so that the same source runs on
 struct-of-arrays NumPy batches (each ``s[i]`` a row of B robots), on scalars inside the Numba
 kernels of :mod:`ionocraft.sim` (compiled from this very function), and on torch tensors
 (:func:`torch_rhs`, the same code object with torch's trig functions bound).
 
 Packed per-robot parameters ``p`` (length ``N_PACKED``):
-``[m, g, a, I_00 .. I_22 (row-major), J_00 .. J_22]`` with J = I_B^-1.
+``[m, g, a, I_00 .. I_22 (row-major), J_00 .. J_22, c_v (3), c_w (3), r (3), k_t, c_t,
+tau_r]`` with J = I_B^-1 (indices: :data:`P_DRAG_V`, :data:`P_DRAG_W`, :data:`P_COM`,
+:data:`P_TETHER`).
 """
 
 from __future__ import annotations
@@ -44,7 +67,16 @@ from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams
 if TYPE_CHECKING:
     from ionocraft.robots import RobotBatch
 
-N_PACKED = 21
+P_DRAG_V = 21
+"""Packed index of c_v (3 entries, N s/m)."""
+P_DRAG_W = 24
+"""Packed index of c_w (3 entries, N m s/rad)."""
+P_COM = 27
+"""Packed index of the centre-of-mass offset r (3 entries, m)."""
+P_TETHER = 30
+"""Packed index of the tether's k_t (N m/rad), c_t (N m s/rad) and this step's tau_r (N m)."""
+P_TETHER_TORQUE = P_TETHER + 2
+N_PACKED = 33
 
 
 def rhs_into(out: Any, s: Any, u: Any, p: Any) -> None:
@@ -53,7 +85,7 @@ def rhs_into(out: Any, s: Any, u: Any, p: Any) -> None:
     Args:
         out, s: state derivative / state, indexable as ``s[0] .. s[11]``.
         u: thruster forces ``u[0] .. u[3]`` (N).
-        p: packed parameters ``p[0] .. p[20]``.
+        p: packed parameters ``p[0] .. p[32]``.
     """
     psi = s[3]
     theta = s[4]
@@ -101,27 +133,35 @@ def rhs_into(out: Any, s: Any, u: Any, p: Any) -> None:
     f3 = u[2]
     f4 = u[3]
     fz = f1 + f2 + f3 + f4
-    out[6] = -g * q20 - (wy * vz - wz * vy)
-    out[7] = -g * q21 - (wz * vx - wx * vz)
-    out[8] = fz / m - g * q22 - (wx * vy - wy * vx)
+    out[6] = -g * q20 - (wy * vz - wz * vy) - p[21] * vx / m
+    out[7] = -g * q21 - (wz * vx - wx * vz) - p[22] * vy / m
+    out[8] = fz / m - g * q22 - (wx * vy - wy * vx) - p[23] * vz / m
 
-    # Rotation: I w' = tau - w x (I w), full inertia tensor.
-    tau_x = a * (-f1 + f2 + f3 - f4)
-    tau_y = a * (-f1 - f2 + f3 + f4)
+    # Rotation: I w' = tau - w x (I w), full inertia tensor. The thrusters make no yaw
+    # torque; the centre-of-mass offset moves their lever arms, drag and tether add theirs.
+    tether = -p[30] * psi - p[31] * yaw_term + p[32]
+    tau_x = a * (-f1 + f2 + f3 - f4) - p[28] * fz - p[24] * wx + tether * q20
+    tau_y = a * (-f1 - f2 + f3 + f4) + p[27] * fz - p[25] * wy + tether * q21
+    tau_z = -p[26] * wz + tether * q22
     hx = p[3] * wx + p[4] * wy + p[5] * wz
     hy = p[6] * wx + p[7] * wy + p[8] * wz
     hz = p[9] * wx + p[10] * wy + p[11] * wz
     rx = tau_x - (wy * hz - wz * hy)
     ry = tau_y - (wz * hx - wx * hz)
-    rz = -(wx * hy - wy * hx)  # tau_z = 0: the thrusters make no yaw torque
+    rz = tau_z - (wx * hy - wy * hx)
     out[9] = p[12] * rx + p[13] * ry + p[14] * rz
     out[10] = p[15] * rx + p[16] * ry + p[17] * rz
     out[11] = p[18] * rx + p[19] * ry + p[20] * rz
 
 
 def pack_params(params: IonocraftParams, inertia: NDArray[np.float64] | None = None,
-                mass_kg: NDArray[np.float64] | float | None = None) -> NDArray[np.float64]:
-    """Packed parameters, shape (B, N_PACKED) (B = 1 without per-robot arrays)."""
+                mass_kg: NDArray[np.float64] | float | None = None,
+                drag: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Packed parameters, shape (B, N_PACKED) (B = 1 without per-robot arrays).
+
+    ``drag``: per-robot (B, 6) [c_v, c_w] (default: the preset's). The tether's random
+    torque tau_r is packed as 0; the simulator writes each step's draw into its own copy.
+    """
     inertia = params.inertia[None] if inertia is None else np.asarray(inertia, dtype=float)
     if inertia.ndim == 2:
         inertia = inertia[None]
@@ -134,6 +174,13 @@ def pack_params(params: IonocraftParams, inertia: NDArray[np.float64] | None = N
     packed[:, 2] = params.torque_arm_m
     packed[:, 3:12] = inertia.reshape(b, 9)
     packed[:, 12:21] = np.linalg.inv(inertia).reshape(b, 9)
+    if drag is None:
+        drag = np.array([*params.drag_translation_N_s_m, *params.drag_rotation_N_m_s])[None]
+    packed[:, P_DRAG_V:P_COM] = np.broadcast_to(np.asarray(drag, dtype=float), (b, 6))
+    packed[:, P_COM:P_TETHER] = params.com_offset_m
+    packed[:, P_TETHER] = params.tether_stiffness_N_m_rad
+    packed[:, P_TETHER + 1] = params.tether_damping_N_m_s_rad
+    packed[:, P_TETHER_TORQUE] = 0.0
     return packed
 
 

@@ -54,6 +54,15 @@ PSI, THETA, PHI = 3, 4, 5
 OMEGA_X, OMEGA_Y, OMEGA_Z = 9, 10, 11
 
 
+EFFECT_FIELDS: tuple[str, ...] = (
+    "drag_translation_N_s_m", "drag_rotation_N_m_s", "drag_variation", "com_offset_m",
+    "thruster_lag_s", "thruster_dead_zone_N", "tether_stiffness_N_m_rad",
+    "tether_damping_N_m_s_rad", "tether_torque_std_N_m",
+)
+"""The :class:`IonocraftParams` fields of the effects the paper did not model (all off by
+default; see :mod:`ionocraft.effects`)."""
+
+
 def _diag(a: float, b: float, c: float) -> Matrix3:
     return ((a, 0.0, 0.0), (0.0, b, 0.0), (0.0, 0.0, c))
 
@@ -104,6 +113,22 @@ class IonocraftParams:
         inertia_variation: I_xx, I_yy each scaled by its own U(1 - v, 1 + v) under variation.
         beta_spread: beta_k scaled by its own U(1 - s, 1 + s) under variation (0 = paper).
         planner_force_range_N: (low, high) force per thruster that planners sample from.
+
+    Effects the paper did not model, each off (zero) by default; the equations are in
+    :mod:`ionocraft.dynamics` (drag, centre of mass, tether) and :mod:`ionocraft.thrust`
+    (lag, dead zone), the studied strengths in :mod:`ionocraft.effects`:
+
+        drag_translation_N_s_m: linear drag c_v per body axis (x, y, z): F = -c_v v.
+        drag_rotation_N_m_s: linear rotational drag c_w per body axis: tau = -c_w omega.
+        drag_variation: each robot's c_v and c_w scaled by one U(1 - s, 1 + s) per
+            coefficient under variation.
+        com_offset_m: the centre of mass's offset r from the thrusters' centre, body frame.
+        thruster_lag_s: first-order time constant of each thruster's force (0: none).
+        thruster_dead_zone_N: per-thruster onset force: a thruster asked for less makes 0.
+        tether_stiffness_N_m_rad, tether_damping_N_m_s_rad: torsional spring k_t and damper
+            c_t of the power tether on yaw, about the inertial vertical.
+        tether_torque_std_N_m: sigma of a random tether torque about the vertical, drawn
+            once per control step and held over it.
     """
 
     name: str = "custom"
@@ -130,12 +155,54 @@ class IonocraftParams:
     inertia_variation: float = 0.15
     beta_spread: float = 0.0
     planner_force_range_N: tuple[float, float] = (0.0, 0.3e-3)
+    drag_translation_N_s_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    drag_rotation_N_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    drag_variation: float = 0.0
+    com_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    thruster_lag_s: float = 0.0
+    thruster_dead_zone_N: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    tether_stiffness_N_m_rad: float = 0.0
+    tether_damping_N_m_s_rad: float = 0.0
+    tether_torque_std_N_m: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         self._check_inertia()
         self._check_ranges()
         self._check_steps_and_limits()
+        self._check_effects()
+
+    def _check_effects(self) -> None:
+        """The unmodelled effects: drag, lag, dead zone and tether finite and >= 0 with the
+        right lengths, the drag spread in [0, 1), the dead zone below the largest force and
+        the centre-of-mass offset finite and (in x, y) inside the torque arm, where the
+        thrusters could no longer hold the robot level."""
+        for key, n in (("drag_translation_N_s_m", 3), ("drag_rotation_N_m_s", 3),
+                       ("thruster_dead_zone_N", 4)):
+            value = tuple(getattr(self, key))
+            if len(value) != n or not all(math.isfinite(v) and v >= 0 for v in value):
+                raise ValueError(f"{key} must be {n} finite numbers >= 0, got {value!r}")
+        for key in ("thruster_lag_s", "tether_stiffness_N_m_rad", "tether_damping_N_m_s_rad",
+                    "tether_torque_std_N_m"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
+        if not 0 <= self.drag_variation < 1:
+            raise ValueError(f"drag_variation must be in [0, 1), got {self.drag_variation}")
+        if max(self.thruster_dead_zone_N) >= self.max_force_N:
+            raise ValueError(f"thruster_dead_zone_N {self.thruster_dead_zone_N} must stay "
+                             f"below max_force_N={self.max_force_N:.3g}")
+        r = tuple(self.com_offset_m)
+        if len(r) != 3 or not all(math.isfinite(v) for v in r):
+            raise ValueError(f"com_offset_m must be 3 finite numbers (m), got {r!r}")
+        if math.hypot(r[0], r[1]) >= self.torque_arm_m:
+            raise ValueError(f"com_offset_m {r} must lie inside the torque arm "
+                             f"({self.torque_arm_m:.3g} m) in x and y")
+
+    @property
+    def has_thruster_dynamics(self) -> bool:
+        """Whether the thrusters lag or have a dead zone (the simulator then filters forces)."""
+        return self.thruster_lag_s > 0 or any(d > 0 for d in self.thruster_dead_zone_N)
 
     def _check_inertia(self) -> None:
         """I_B is a symmetric positive-definite 3 x 3 matrix (kg m^2)."""
@@ -238,7 +305,8 @@ class IonocraftParams:
         unknown = sorted(set(changes) - known)
         if unknown:
             raise ValueError(f"unknown parameter(s) {unknown}; known: {sorted(known)}")
-        for key in ("beta", "planner_force_range_N"):
+        for key in ("beta", "planner_force_range_N", "drag_translation_N_s_m",
+                    "drag_rotation_N_m_s", "com_offset_m", "thruster_dead_zone_N"):
             if key in changes:
                 changes[key] = tuple(float(v) for v in changes[key])
         if "inertia_kg_m2" in changes:
@@ -258,8 +326,14 @@ class IonocraftParams:
         return self.replace(**changes)
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as plain values; an effect field (:data:`EFFECT_FIELDS`) only where it
+        is switched on, so a robot without them is recorded as before they existed."""
         d = dataclasses.asdict(self)
         d.pop("extra", None)
+        defaults = IonocraftParams.__dataclass_fields__
+        for key in EFFECT_FIELDS:
+            if d[key] == defaults[key].default:
+                del d[key]
         return d
 
 

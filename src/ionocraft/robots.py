@@ -8,6 +8,9 @@ Variation (paper Sec. "Data-driven Control: MBRL", published implementation):
 
 * I_xx and I_yy each multiplied by its own U(1 - v, 1 + v), v = ``inertia_variation`` (0.15);
 * beta_k multiplied by its own U(1 - s, 1 + s), s = ``beta_spread`` (0 in both presets);
+* where the preset has drag, each of the six drag coefficients multiplied by its own
+  U(1 - s, 1 + s), s = ``drag_variation`` (drawn after beta, and only then, so a preset without
+  drag draws exactly the numbers it drew before drag existed);
 * initial roll and pitch U(-a, a), a = ``initial_attitude_rad``.
 """
 
@@ -25,19 +28,25 @@ from ionocraft.params import N_STATES, PHI, THETA, IonocraftParams
 
 @dataclass(frozen=True, eq=False)
 class RobotBatch:
-    """B robots: ``inertia`` (B, 3, 3) kg m^2, ``mass_kg`` (B,), ``beta`` (B, 4)."""
+    """B robots: ``inertia`` (B, 3, 3) kg m^2, ``mass_kg`` (B,), ``beta`` (B, 4), ``drag``
+    (B, 6): [c_v (N s/m), c_w (N m s/rad)] per body axis (default: the preset's)."""
 
     params: IonocraftParams
     inertia: NDArray[np.float64]
     mass_kg: NDArray[np.float64]
     beta: NDArray[np.float64]
+    drag: NDArray[np.float64] = None  # type: ignore[assignment]  # filled in __post_init__
 
     def __post_init__(self) -> None:
         b = self.inertia.shape[0]
+        if self.drag is None:
+            nominal = [*self.params.drag_translation_N_s_m, *self.params.drag_rotation_N_m_s]
+            object.__setattr__(self, "drag", np.tile(np.asarray(nominal, dtype=float), (b, 1)))
         if self.inertia.shape != (b, 3, 3) or self.mass_kg.shape != (b,) or (
             self.beta.shape != (b, 4)
-        ):
-            raise ValueError("RobotBatch arrays must have shapes (B,3,3), (B,) and (B,4)")
+        ) or self.drag.shape != (b, 6):
+            raise ValueError("RobotBatch arrays must have shapes (B,3,3), (B,), (B,4) and "
+                             "(B,6)")
 
     def __len__(self) -> int:
         return int(self.inertia.shape[0])
@@ -45,7 +54,7 @@ class RobotBatch:
     @cached_property
     def packed(self) -> NDArray[np.float64]:
         """Packed dynamics parameters, (B, N_PACKED), see :mod:`ionocraft.dynamics`."""
-        return pack_params(self.params, self.inertia, self.mass_kg)
+        return pack_params(self.params, self.inertia, self.mass_kg, self.drag)
 
     @classmethod
     def nominal(cls, params: IonocraftParams, n: int = 1) -> RobotBatch:
@@ -74,10 +83,15 @@ class RobotBatch:
         b = batch.beta.copy()
         if beta and params.beta_spread > 0:
             b = b * rng.uniform(1 - params.beta_spread, 1 + params.beta_spread, size=(n, 4))
-        return cls(params, inert, batch.mass_kg, b)
+        drag = batch.drag.copy()
+        if params.drag_variation > 0 and drag.any():
+            s_d = params.drag_variation
+            drag = drag * rng.uniform(1 - s_d, 1 + s_d, size=(n, 6))
+        return cls(params, inert, batch.mass_kg, b, drag)
 
     def subset(self, index: NDArray[np.int_] | slice) -> RobotBatch:
-        return RobotBatch(self.params, self.inertia[index], self.mass_kg[index], self.beta[index])
+        return RobotBatch(self.params, self.inertia[index], self.mass_kg[index], self.beta[index],
+                          self.drag[index])
 
 
 def initial_states(params: IonocraftParams, n: int, rng: np.random.Generator | None = None,

@@ -7,6 +7,12 @@ drawn only from the simulator's own ``numpy.random.Generator`` objects: one for 
 per robot, or one per block of consecutive robots, so a robot's numbers can be made
 independent of which other robots share the batch).
 
+Where the robot has them (:mod:`ionocraft.effects`), the thrusters' dead zone and lag act on
+the forces before the step (:func:`ionocraft.thrust.apply_thruster_dynamics`; the lag's
+forces start each flight at hover, m g / 4 per thruster), and the tether's random torque is
+drawn once per control step, before the step and before the state noise, from the same
+generators (one normal number per robot).
+
 Backends:
 
 * ``"numba"`` (default): SIMD kernels generated from :func:`ionocraft.dynamics.rhs_into` and
@@ -26,10 +32,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ionocraft import integrators
-from ionocraft.dynamics import rhs_into
+from ionocraft.dynamics import P_TETHER_TORQUE, rhs_into
 from ionocraft.params import N_ACTIONS, N_STATES, THETA, IonocraftParams
 from ionocraft.robots import RobotBatch
-from ionocraft.thrust import action_bounds, to_force
+from ionocraft.thrust import action_bounds, apply_thruster_dynamics, to_force
 
 SINGULAR_COS = 1e-3
 """cos(theta) at or below this: the pitch has reached (or was integrated through) the
@@ -43,14 +49,11 @@ def kernels() -> ModuleType:
     writes anything; the first simulation compiles the kernels once (Numba caches them on
     disk), announced by one line on stderr when no cache exists yet."""
     if not _KERNELS:
-        from pathlib import Path
+        from ionocraft import kernels as module  # generates the kernel source; compiles nothing
 
-        cache = Path(__file__).with_name("__pycache__")
-        if not any(cache.glob("kernels.advance_serial-*.nbi")):
+        if not module.cached():
             print("ionocraft: compiling the simulator kernels (first run only; cached "
                   "afterwards, ~20-60 s)", file=sys.stderr, flush=True)
-        from ionocraft import kernels as module
-
         _KERNELS.append(module)
     return _KERNELS[0]
 
@@ -171,7 +174,8 @@ class BatchSimulator:
         self.noise_std = np.broadcast_to(np.asarray(sigma, dtype=float), (N_STATES,)).copy()
         if np.any(self.noise_std < 0):
             raise ValueError("noise_std must be >= 0")
-        if self.noise_std.any() and rng is None:
+        self._tether_noise = params.tether_torque_std_N_m > 0
+        if (self.noise_std.any() or self._tether_noise) and rng is None:
             raise ValueError("state noise needs an explicit rng (numpy.random.Generator)")
         self.rng = rng
         self._noise = self._noise_sources(rng, noise_blocks, len(self.robots))
@@ -181,7 +185,9 @@ class BatchSimulator:
         self.set_robots(self.robots)
         self.state = np.zeros((len(self.robots), N_STATES))
         self.last_forces = np.zeros((len(self.robots), N_ACTIONS))
-        """Forces (N) the robots made during the last step, after clipping and beta."""
+        """Forces (N) the robots made during the last step, after clipping, beta and the
+        thrusters' dead zone and lag (the lag's mean force over the step)."""
+        self._lagged: NDArray[np.float64] | None = None  # the lag's forces, set by reset
         self.steps = 0
         self._any_noise = bool(self.noise_std.any())
 
@@ -215,6 +221,8 @@ class BatchSimulator:
             raise ValueError(f"expected {self.n} robots, got {len(robots)}")
         self.robots = robots
         self._packed = np.ascontiguousarray(robots.packed)
+        if self._tether_noise:  # a private per-robot copy: each step writes its tau_r draw
+            self._packed = np.repeat(self._packed, len(robots) // self._packed.shape[0], axis=0)
         self._nominal_beta = bool(np.all(robots.beta == np.asarray(self.params.beta)))
 
     @property
@@ -234,6 +242,8 @@ class BatchSimulator:
                 "model is singular at 90 deg)")
         self.state = s
         self.steps = 0
+        if self.params.thruster_lag_s > 0:
+            self._lagged = np.full((self.n, N_ACTIONS), self.params.hover_force_N)
         return self.state
 
     def forces(self, command: ArrayLike,
@@ -247,17 +257,40 @@ class BatchSimulator:
         beta = self.robots.beta if index is None else self.robots.beta[index]
         return np.ascontiguousarray(to_force(a, self.actuation, beta, self.params))
 
-    def _add_noise(self, x: NDArray[np.float64], index: NDArray[np.int64] | None) -> None:
-        """Each noise block with a stepped robot draws (n_block, 12); x: the stepped rows."""
+    def _normals(self, k: int, index: NDArray[np.int64] | None) -> NDArray[np.float64]:
+        """(stepped robots, k) standard normals: each noise block with a stepped robot draws
+        (n_block, k) from its own generator and its stepped robots take their rows."""
         if index is None:
-            for gen, lo, hi in self._noise:
-                x[lo:hi] += gen.normal(size=(hi - lo, N_STATES)) * self.noise_std
-            return
+            if len(self._noise) == 1:
+                gen, lo, hi = self._noise[0]
+                return gen.normal(size=(hi - lo, k))
+            return np.concatenate([g.normal(size=(hi - lo, k)) for g, lo, hi in self._noise])
+        out = np.empty((len(index), k))
         for gen, lo, hi in self._noise:
             rows = np.flatnonzero((index >= lo) & (index < hi))
             if rows.size:
-                draw = gen.normal(size=(hi - lo, N_STATES)) * self.noise_std
-                x[rows] += draw[index[rows] - lo]
+                out[rows] = gen.normal(size=(hi - lo, k))[index[rows] - lo]
+        return out
+
+    def _add_noise(self, x: NDArray[np.float64], index: NDArray[np.int64] | None) -> None:
+        """Each noise block with a stepped robot draws (n_block, 12); x: the stepped rows."""
+        x += self._normals(N_STATES, index) * self.noise_std
+
+    def _thruster_dynamics(self, u: NDArray[np.float64],
+                           idx: NDArray[np.int64] | None) -> NDArray[np.float64]:
+        """The dead zone and lag on this step's forces; advances the lag's forces."""
+        start = None
+        if self._lagged is not None:
+            start = self._lagged if idx is None else self._lagged[idx]
+        u, end = apply_thruster_dynamics(u, start, self.params)
+        if end is not None:
+            if self._lagged is None:
+                self._lagged = np.full((self.n, N_ACTIONS), self.params.hover_force_N)
+            if idx is None:
+                self._lagged = end
+            else:
+                self._lagged[idx] = end
+        return u
 
     def step(self, command: ArrayLike, index: ArrayLike | None = None, *,
              on_invalid: str = "raise") -> NDArray[np.float64]:
@@ -274,6 +307,14 @@ class BatchSimulator:
         idx = None if index is None else np.asarray(index, dtype=np.int64).reshape(-1)
         u = self.forces(command, idx)
         p = self.params
+        if p.has_thruster_dynamics:
+            u = self._thruster_dynamics(u, idx)
+        if self._tether_noise:
+            tau = self._normals(1, idx)[:, 0] * p.tether_torque_std_N_m
+            if idx is None:
+                self._packed[:, P_TETHER_TORQUE] = tau
+            else:
+                self._packed[idx, P_TETHER_TORQUE] = tau
         if idx is None:
             self.last_forces = u
             x = self.state

@@ -18,6 +18,17 @@ i_max = 0.5 mA this puts i in [0, 0.5] mA for v in [1650, 2100] V, as the paper 
 The published implementation commanded thrusters with an integer-like value in [0, 3000]:
 i = (command / 3000) * 0.5 mA (``current_from_command``).
 
+Thruster dynamics the paper did not model (off by default; ranges in
+:mod:`ionocraft.effects`), applied by the simulator to the forces a robot makes:
+
+* dead zone (:func:`dead_zone`): thruster k makes no force when asked for less than its onset
+  force d_k (N): ``F_k = 0 if F_k < d_k else F_k`` -- below corona onset no discharge runs;
+* first-order lag (:func:`lag_step`) with time constant tau (s): ``tau F' = F_c - F``. Over one
+  control step of length dt with the command F_c held, exactly
+  ``F(t_n + s) = F_c + (F_n - F_c) exp(-s / tau)``; the simulator holds the step's mean force
+  ``F_c + (F_n - F_c) (tau / dt) (1 - exp(-dt / tau))`` (the exact impulse) and carries
+  ``F_{n+1} = F_c + (F_n - F_c) exp(-dt / tau)`` to the next step.
+
 All functions are elementwise over NumPy arrays; ``beta`` broadcasts against the last axis.
 """
 
@@ -97,3 +108,43 @@ def to_force(command: ArrayLike, actuation: str, beta: ArrayLike,
     if actuation == "voltage":
         return force_from_current(current_from_voltage(command, params), beta, params)
     raise ValueError(f"unknown actuation {actuation!r}; choose from {ACTUATIONS}")
+
+
+def dead_zone(force_N: ArrayLike, onset_N: ArrayLike) -> NDArray[np.float64]:
+    """Forces below each thruster's onset ``onset_N`` (broadcast on the last axis) made as 0."""
+    f = np.asarray(force_N, dtype=float)
+    return np.where(f < np.asarray(onset_N, dtype=float), 0.0, f)
+
+
+def lag_step(force_N: ArrayLike, command_N: ArrayLike, tau_s: float, dt_s: float) -> (
+    tuple[NDArray[np.float64], NDArray[np.float64]]
+):
+    """One control step of the first-order lag: (mean force over the step, force at its end).
+
+    ``force_N``: the thrusters' forces at the step's start; ``command_N``: the forces asked
+    for, held over the step; ``tau_s`` > 0 the time constant, ``dt_s`` the step.
+    """
+    f = np.asarray(force_N, dtype=float)
+    c = np.asarray(command_N, dtype=float)
+    decay = np.exp(-dt_s / tau_s)
+    mean_weight = tau_s / dt_s * -np.expm1(-dt_s / tau_s)
+    return c + (f - c) * mean_weight, c + (f - c) * decay
+
+
+def apply_thruster_dynamics(made_N: NDArray[np.float64], state_N: NDArray[np.float64] | None,
+                            params: IonocraftParams) -> (
+    tuple[NDArray[np.float64], NDArray[np.float64] | None]
+):
+    """The dead zone, then the lag, on the forces ``made_N`` (B, 4) of one control step.
+
+    ``state_N``: the lag's forces at the step's start (ignored without lag). Returns the forces
+    the dynamics hold over the step and the lag's forces at its end (``None`` without lag).
+    """
+    out = made_N
+    if any(d > 0 for d in params.thruster_dead_zone_N):
+        out = dead_zone(out, params.thruster_dead_zone_N)
+    if params.thruster_lag_s <= 0:
+        return np.ascontiguousarray(out), None
+    start = out if state_N is None else state_N
+    mean, end = lag_step(start, out, params.thruster_lag_s, params.control_dt_s)
+    return np.ascontiguousarray(mean), end

@@ -67,12 +67,15 @@ def exact(value: float) -> sp.Rational:
 
 def packed_symbolic(params: IonocraftParams | None = None,
                     inertia: Any = None, mass_kg: float | None = None) -> list[Any]:
-    """Packed parameter list ``[m, g, a, I (9), J (9)]`` as SymPy objects.
+    """Packed parameter list ``[m, g, a, I (9), J (9), c_v (3), c_w (3), r (3), k_t, c_t,
+    tau_r]`` as SymPy objects (see :mod:`ionocraft.dynamics`).
 
     With ``params=None``: symbols ``m, g, a`` and a diagonal inertia ``I_xx, I_yy, I_zz``
     (positive), J = I^-1. With ``params``: the preset's numbers as exact rationals
     (``inertia``/``mass_kg`` override the preset's, e.g. one robot of a ``RobotBatch``), and
-    J = I^-1 computed exactly.
+    J = I^-1 computed exactly; the effects (drag, centre-of-mass offset, tether) are the
+    preset's, exactly (zero without ``params``), and the tether's random torque tau_r is 0
+    (the noise-free model, as the state noise is absent here too).
     """
     if params is None:
         m, g, a = sp.symbols("m g a", positive=True)
@@ -85,7 +88,13 @@ def packed_symbolic(params: IonocraftParams | None = None,
         i_num = params.inertia if inertia is None else np.asarray(inertia, dtype=float)
         inertia_m = sp.Matrix(3, 3, [exact(v) for v in i_num.reshape(9)])
     j = inertia_m.inv()
-    p = [m, g, a, *list(inertia_m), *list(j)]
+    if params is None:
+        effects: list[Any] = [sp.Integer(0)] * 11
+    else:
+        effects = [exact(v) for v in (*params.drag_translation_N_s_m, *params.drag_rotation_N_m_s,
+                                      *params.com_offset_m, params.tether_stiffness_N_m_rad,
+                                      params.tether_damping_N_m_s_rad)]
+    p = [m, g, a, *list(inertia_m), *list(j), *effects, sp.Integer(0)]
     assert len(p) == N_PACKED
     return p
 

@@ -83,9 +83,12 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
         if self.variation:
             inertia = self.sim.robots.inertia.copy()
             beta = self.sim.robots.beta.copy()
+            drag = self.sim.robots.drag.copy()
             inertia[index] = robots.inertia
             beta[index] = robots.beta
-            self.sim.set_robots(RobotBatch(self.params, inertia, self.sim.robots.mass_kg, beta))
+            drag[index] = robots.drag
+            self.sim.set_robots(RobotBatch(self.params, inertia, self.sim.robots.mass_kg, beta,
+                                           drag))
         self.sim.state[index] = x0
         self._steps[index] = 0
 

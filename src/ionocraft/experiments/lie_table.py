@@ -199,7 +199,8 @@ def _tile(robots: RobotBatch, x0: NDArray[np.float64], k: int) -> (
     tuple[RobotBatch, NDArray[np.float64]]
 ):
     tiled = RobotBatch(robots.params, np.tile(robots.inertia, (k, 1, 1)),
-                       np.tile(robots.mass_kg, k), np.tile(robots.beta, (k, 1)))
+                       np.tile(robots.mass_kg, k), np.tile(robots.beta, (k, 1)),
+                       np.tile(robots.drag, (k, 1)))
     return tiled, np.tile(x0, (k, 1))
 
 

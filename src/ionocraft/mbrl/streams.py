@@ -32,7 +32,8 @@ def build_robots(config: MBRLConfig, robots: Sequence[int] | None = None) -> Rob
     parts = [RobotBatch.sample(params, 1, np_rng(config.seed, r, 0, ROBOT_STREAM)) for r in ids]
     return RobotBatch(params, np.concatenate([p.inertia for p in parts]),
                       np.concatenate([p.mass_kg for p in parts]),
-                      np.concatenate([p.beta for p in parts]))
+                      np.concatenate([p.beta for p in parts]),
+                      np.concatenate([p.drag for p in parts]))
 
 
 def initial_state_batch(config: MBRLConfig, trial: int,

@@ -4,6 +4,12 @@
 (:func:`ionocraft.sim.advance`, the one dynamics implementation) on R' x N copies of the
 robots, noise off: a planner using it plans with perfect knowledge of each robot's dynamics,
 so it bounds what that planner could reach with a perfect learned model.
+
+The robots' unmodelled effects (:mod:`ionocraft.effects`) are part of that knowledge: drag,
+centre-of-mass offset and tether are in the packed parameters, the thrusters' dead zone and lag
+are applied as the simulator applies them. Two things it cannot know, as no controller that
+sees only the 12 states can: the tether's random torque (noise, off here) and the thrusters'
+lagged forces at the start of a plan, taken as the plan's first command.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import torch
 from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams
 from ionocraft.robots import RobotBatch
 from ionocraft.sim import advance
-from ionocraft.thrust import action_bounds, to_force
+from ionocraft.thrust import action_bounds, apply_thruster_dynamics, to_force
 
 
 class TrueDynamics:
@@ -54,10 +60,13 @@ class TrueDynamics:
         beta = np.repeat(self.robots.beta[idx], n, axis=0)
         total = np.zeros(rp * n)
         prm = self.params
+        lagged = None
         with np.errstate(invalid="ignore", over="ignore"):
             for t in range(h):
                 cmd = np.clip(a[:, :, t].reshape(rp * n, 4), self.low, self.high)
                 u = np.ascontiguousarray(to_force(cmd, "force", beta, prm))
+                if prm.has_thruster_dynamics:
+                    u, lagged = apply_thruster_dynamics(u, lagged, prm)
                 advance(x, u, p, prm.dynamics_dt_s, prm.substeps, prm.integrator, self.backend)
                 total += np.asarray(reward(x, u), dtype=float)
         total = np.where(np.isfinite(total), total, -np.inf)
