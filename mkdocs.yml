@@ -52,6 +52,7 @@ nav:
       - The yaw limit: yaw_limit.md
       - The onboard controller: distill.md
       - Commanded heading: heading.md
+      - Unmodelled effects and robustness: robustness.md
   - Methods:
       - Definitions: definitions.md
       - Reproducibility: reproducibility.md

@@ -19,7 +19,7 @@ from pathlib import Path
 
 MODULES = [
     "ionocraft", "ionocraft.env", "ionocraft.params", "ionocraft.dynamics", "ionocraft.sim",
-    "ionocraft.robots", "ionocraft.rewards", "ionocraft.planners", "ionocraft.models",
+    "ionocraft.robots", "ionocraft.effects", "ionocraft.rewards", "ionocraft.planners", "ionocraft.models",
     "ionocraft.models.logs", "ionocraft.models.gemm_path", "ionocraft.mbrl", "ionocraft.mbrl.envs",
     "ionocraft.models.function", "ionocraft.seeding", "ionocraft.runs",
     "ionocraft.control", "ionocraft.control.yaw_limit", "ionocraft.analysis.controllability",

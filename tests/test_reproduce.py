@@ -90,6 +90,14 @@ def test_packaged_config_and_quick_profile():
         for s in range(3)} | {f"mbrl/heading_{p}_grey_L20/{c}/seed0" for p in ("rs", "cem")
                               for c in ("nominal", "variation")} | {
         f"heading_fastest/{p}/L{w}" for p in ("paper", "physical") for w in (10, 20)}
+    effects = ("beta", "drag", "com", "thruster", "tether")
+    robustness = {f"robustness/{p}/{e}_{s}/tracking/seed0" for p in ("paper", "physical")
+                  for e in effects for s in ("low", "mid", "high")} | {
+        f"robustness/{p}/none/tracking/seed0" for p in ("paper", "physical")} | {
+        f"robustness/paper/{r}/{c}/seed0" for c in ("black_box", "grey_box")
+        for r in ("none", *(f"{e}_mid" for e in effects))}
+    assert {k for k in extra if k.startswith("robustness/")} == robustness
+    extra -= robustness
     assert extra == heading | {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
                      "mbrl/grey_box_ensemble/nominal/seed0",

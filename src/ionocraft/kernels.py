@@ -191,9 +191,7 @@ def _load_generated() -> Any:
     import tempfile
 
     jit = {**_JIT, "cache": True}
-    drivers = "".join(f"\n\n@nb.njit({options}**_JIT)\n{inspect.getsource(globals()[fn])}"
-                      for fn, options in _DRIVER_JIT.items())
-    source = _GENERATED_HEADER.format(jit=jit, rhs=lane_rhs_source()) + drivers
+    source = _GENERATED_HEADER.format(jit=jit, rhs=lane_rhs_source()) + _DRIVER_SOURCE
     digest = hashlib.sha256(source.encode()).hexdigest()[:16]
     name = f"ionocraft_lanes_{digest}"
     folder = _cache_dir()
@@ -284,6 +282,9 @@ def advance_parallel(x, u, p, dt, n_sub, rk4):  # pragma: no cover - compiled
         _chunk(x, u, p, dt, n_sub, rk4, lo, min(lo + W, n), xb, yb, k1, k2, k3, k4, ub, pb)
 
 
+_DRIVER_SOURCE = "".join(f"\n\n@nb.njit({options}**_JIT)\n{inspect.getsource(globals()[fn])}"
+                         for fn, options in _DRIVER_JIT.items())
+"""The steppers' source, taken once from this file (before the compiled ones replace them)."""
 _generated = _load_generated()
 rhs_lane = _generated.rhs_lane
 stage = _generated.stage

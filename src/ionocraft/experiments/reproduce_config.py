@@ -13,6 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ionocraft.experiments.robustness import RobustnessSection
 from ionocraft.params import PRESETS
 from ionocraft.runtime.config import ConfigError, deep_merge, from_dict, load_toml
 
@@ -367,7 +368,11 @@ class ReproduceConfig:
     planner_ceiling: PlannerCeilingConfig = field(default_factory=PlannerCeilingConfig)
     distill: DistillSection = field(default_factory=DistillSection)
     heading: HeadingFastestConfig = field(default_factory=HeadingFastestConfig)
+    robustness: RobustnessSection = field(default_factory=RobustnessSection)
     quick: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.robustness.units(self.mbrl.base, self.mbrl.reference_trials)  # validates them
 
 
 def default_config_text() -> str:

@@ -132,6 +132,28 @@ class OpenLoopController(Controller):
         return u[np.asarray(index, dtype=np.int64)]
 
 
+class SteppedFeedbackController(Controller):
+    """A feedback controller with ``reset()`` and ``act(states (B, 12)) -> (B, 4)`` that
+    advances one control step per call for all robots together (e.g.
+    :class:`~ionocraft.control.stabilised.StabilisedLieBracketController`): it is called
+    once per step on every robot's last state (a robot that stopped keeps its last one)."""
+
+    def __init__(self, ctrl: Any, n_robots: int, name: str = "stabilised") -> None:
+        self.ctrl, self.n_robots, self.name = ctrl, n_robots, name
+        self._states = np.zeros((n_robots, N_STATES))
+
+    def reset(self, index: NDArray[np.int64] | None = None) -> None:
+        self.ctrl.reset()
+        self._states[:] = 0.0
+
+    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
+        NDArray[np.float64]
+    ):
+        idx = np.asarray(index, dtype=np.int64)
+        self._states[idx] = states
+        return np.asarray(self.ctrl.act(self._states), dtype=float)[idx]
+
+
 def primitive_set(name: str = "published") -> dict[str, Sequence[float]]:
     """The Lie-bracket primitive set (``ionocraft.control.lie_bracket.PRIMITIVE_SETS``)."""
     from ionocraft.control.lie_bracket import PRIMITIVE_SETS

@@ -1,5 +1,6 @@
 """Reference controllers flown on a run's robots with its start states and noise streams
-(common random numbers): hover, level, random, Lie bracket, oracle MPC."""
+(common random numbers): hover, level, random, Lie bracket, stabilised Lie bracket, oracle
+MPC."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from ionocraft.mbrl.controllers import (
     OpenLoopController,
     PlannerController,
     RandomController,
+    SteppedFeedbackController,
     planner_controller,
 )
 from ionocraft.mbrl.streams import ACTION_STREAM, NOISE_STREAM, build_robots, initial_state_batch
@@ -35,7 +37,9 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
     """``hover`` (m g / 4 each thruster), ``level`` (random shooting over the true simulator
     with the yaw-blind reward -(theta^2 + phi^2): the yaw that noise alone produces on a robot
     that is kept level and does not crash), ``random``, ``lie_bracket`` (eps 0.08 s, published
-    primitives), ``oracle`` (the configured planner and reward over the true simulator).
+    primitives), ``stabilised`` (the bracket with PD attitude feedback designed on the
+    preset's nominal parameters, whatever the robot table changes: :data:`STABILISED`),
+    ``oracle`` (the configured planner and reward over the true simulator).
     ``student=PATH`` (a distilled policy file) is made by the caller's ``make``
     (:func:`run_reference`; :mod:`ionocraft.experiments.mbrl` passes
     :func:`ionocraft.distill.agent.reference_or_student`)."""
@@ -52,6 +56,8 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
         lb = LieBracketController(eps_s=0.08, primitive_set="published",
                                   control_dt_s=params.control_dt_s)
         return OpenLoopController(lb, len(batch), "lie_bracket")
+    if kind == "stabilised":
+        return stabilised_reference(config, len(batch))
     if kind == "oracle":
         gens = [torch_generator(config.seed, r, trial, ACTION_STREAM) for r in ids]
         return planner_controller(config.with_(oracle=True), TrueDynamics(params, batch),
@@ -65,7 +71,28 @@ def reference_controller(kind: str, config: MBRLConfig, trial: int,
                      f"{STUDENT_PREFIX}PATH")
 
 
-REFERENCES = ("hover", "level", "random", "lie_bracket", "oracle")
+STABILISED: dict[str, dict[str, Any]] = {
+    "paper": {"eps_s": 0.2, "primitive_set": "published", "natural_frequency_rad_s": 4.0},
+    "physical": {"eps_s": 0.04, "primitive_set": "text", "natural_frequency_rad_s": 40.0},
+}
+"""The ``stabilised`` reference per preset: the bracket's hold time, primitives and the
+attitude loop's w_n (damping 0.7). ``paper``: the largest hold time of the stabilised study
+(15 deg/s, no crash on nominal and varied robots); ``physical``: the largest hold time its
+w_n = 40 rad/s loop holds without a crash (:mod:`ionocraft.control.stabilised`)."""
+
+
+def stabilised_reference(config: MBRLConfig, n_robots: int) -> Controller:
+    """The stabilised Lie bracket of :data:`STABILISED`, designed on the nominal preset (the
+    robot table's changes are unknown to it, as to a hand-designed controller)."""
+    from ionocraft.control.stabilised import StabilisedLieBracketController
+    from ionocraft.params import get_preset
+
+    settings = STABILISED.get(config.preset, STABILISED["paper"])
+    ctrl = StabilisedLieBracketController(**settings, params=get_preset(config.preset))
+    return SteppedFeedbackController(ctrl, n_robots, "stabilised")
+
+
+REFERENCES = ("hover", "level", "random", "lie_bracket", "stabilised", "oracle")
 STUDENT_PREFIX = "student="
 """``student=PATH``: a distilled onboard policy file (:mod:`ionocraft.distill`) as a
 reference controller."""
