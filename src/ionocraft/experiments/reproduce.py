@@ -100,8 +100,8 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                           cost=cost))
     units += _distill_units(cfg) if cfg.beyond else []
     units += _heading_units(cfg) if cfg.beyond else []
-    if cfg.beyond:
-        units += cfg.robustness.units(cfg.mbrl.base, cfg.mbrl.reference_trials)
+    units += (cfg.robustness.units(cfg.mbrl.base, cfg.mbrl.reference_trials) if cfg.beyond
+              else [])
     m = cfg.mbrl
     for run in m.runs:
         if run.beyond and not cfg.beyond:
