@@ -18,6 +18,14 @@ reward (...). They run unchanged on NumPy arrays and torch tensors.
   [-pi, pi), psi* (rad) is the reward's ``target_rad``, set by the controller at every control
   step (:class:`HeadingReward`; ``get_reward`` gives a new one per call, target 0).
 
+* ``sliding_alive`` (the registered Gymnasium env's default, for model-free RL): the
+  ``sliding`` reward plus an alive bonus B = 1.5 per step flown, and -C = -10 on the step
+  that crashes (|theta| or |phi| > the crash angle). B > 2 (45 deg)^2 = 1.23 rad^2, the most
+  ``sliding`` can cost on a step that does not crash, so every step flown earns > 0 and a
+  crash always costs: a shorter flight earns less. The paper's rewards alone are negative
+  outside the window and a crash ends the episode at no cost, so there a policy gains by
+  crashing early.
+
 A window reward takes its window as ``NAME@DEG`` (``"progress@20"``: eta = 20 deg; ``"sliding_sq"``
 alone: the default 10 deg).
 
@@ -84,6 +92,28 @@ def progress_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD) -> 
     return _where(inside, psi, psi - PROGRESS_PENALTY * (1.0 + (big - eta_rad) / eta_rad))
 
 
+ALIVE_BONUS = 1.5
+"""``sliding_alive``'s reward per step flown (the ``sliding`` reward's units: rad inside the
+window, rad^2 outside); above 2 (pi / 4)^2 = 1.23, the most ``sliding`` costs before a crash."""
+CRASH_PENALTY = 10.0
+"""``sliding_alive``'s reward on the step that crashes is -CRASH_PENALTY."""
+
+
+def sliding_alive_reward(x: Any, u: Any = None, eta_rad: float = DEFAULT_ETA_RAD,
+                         crash_angle_rad: float = CRASH_ANGLE_RAD) -> Any:
+    """The ``sliding`` reward plus an alive bonus, and a crash penalty (units of ``sliding``)::
+
+        r = B + |psi|                  if |phi|, |theta| < eta           (rad)
+        r = B - (theta^2 + phi^2)      if eta <= max(|theta|, |phi|) <= a (rad^2)
+        r = -C                         if |theta| > a or |phi| > a (the crash step)
+
+    with B = :data:`ALIVE_BONUS` = 1.5, C = :data:`CRASH_PENALTY` = 10, eta the window
+    (default 10 deg) and a the crash angle (default 45 deg; an env passes its own
+    ``crash_angle_deg``). Every step flown earns at least B - 2 a^2 = 0.27 (a = 45 deg)."""
+    alive = sliding_mode_reward(x, u, eta_rad) + ALIVE_BONUS
+    return _where(crashed(x, crash_angle_rad), 0.0 * alive - CRASH_PENALTY, alive)
+
+
 def wrap_angle(a: Any) -> Any:
     """Angles (rad) wrapped to [-pi, pi): (a + pi) mod 2 pi - pi (NumPy, torch, floats)."""
     if hasattr(a, "new_tensor"):  # torch
@@ -141,10 +171,13 @@ def yaw_reward(x: Any, u: Any = None) -> Any:
 
 REWARDS: dict[str, Reward] = {"sliding_sq": sliding_sq_reward, "sliding": sliding_mode_reward,
                               "naive": naive_reward, "yaw": yaw_reward,
-                              "progress": progress_reward, "heading": heading_reward}
-WINDOW_REWARDS = ("sliding_sq", "sliding", "progress", "heading")
+                              "progress": progress_reward, "heading": heading_reward,
+                              "sliding_alive": sliding_alive_reward}
+WINDOW_REWARDS = ("sliding_sq", "sliding", "progress", "heading", "sliding_alive")
 """Rewards with an attitude window eta, set by ``NAME@DEG``."""
 _WINDOWED: dict[str, Callable[..., Any]] = {k: REWARDS[k] for k in WINDOW_REWARDS}
+CRASH_REWARDS = ("sliding_alive",)
+"""Rewards that read the crash angle (an env passes its own to :func:`get_reward`)."""
 
 
 def parse_reward(reward: str) -> tuple[str, float | None]:
@@ -179,15 +212,21 @@ def reward_window_deg(reward: str) -> float | None:
     return deg if deg is not None else math.degrees(DEFAULT_ETA_RAD)
 
 
-def get_reward(reward: str | Reward) -> Reward:
+def get_reward(reward: str | Reward, crash_angle_rad: float | None = None) -> Reward:
     """A reward function by name (a key of :data:`REWARDS`, or ``NAME@DEG`` for a window
     reward of :data:`WINDOW_REWARDS` with window DEG degrees) or the callable itself;
-    ``heading`` gives a new :class:`HeadingReward` (target 0) per call."""
+    ``heading`` gives a new :class:`HeadingReward` (target 0) per call. ``crash_angle_rad``
+    (rad, ``math.inf``: never crashes) sets the crash angle of :data:`CRASH_REWARDS`
+    (default 45 deg); the other rewards ignore it."""
     if callable(reward):
         return reward
     name, deg = parse_reward(reward)
     if name == "heading":  # stateful: a new one per call
         return HeadingReward(DEFAULT_ETA_RAD if deg is None else math.radians(deg))
+    if name in CRASH_REWARDS and crash_angle_rad is not None:
+        eta = DEFAULT_ETA_RAD if deg is None else math.radians(deg)
+        return functools.partial(REWARDS[name], eta_rad=eta,
+                                 crash_angle_rad=float(crash_angle_rad))
     if deg is None:
         return REWARDS[name]
     return functools.partial(_WINDOWED[name], eta_rad=math.radians(deg))

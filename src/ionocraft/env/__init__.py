@@ -76,6 +76,7 @@ Modules: :mod:`~ionocraft.env.single` (``IonocraftEnv``), :mod:`~ionocraft.env.h
 from __future__ import annotations
 
 from ionocraft.env.checks import OBS_DTYPES, RESET_OPTIONS
+from ionocraft.env.observation import OBSERVATION_HIGH
 from ionocraft.env.heading import IonocraftHeadingEnv, make_registered_heading_env
 from ionocraft.env.render import RENDER_MODES
 from ionocraft.env.single import IonocraftEnv, make_registered_env
@@ -84,11 +85,14 @@ from ionocraft.env.vector import IonocraftVectorEnv
 from ionocraft.registration import (
     ENV_ID,
     HEADING_ENV_ID,
+    REGISTERED_KWARGS,
     REGISTERED_MAX_EPISODE_STEPS,
+    SI_KWARGS,
     register,
 )
 
-__all__ = ["DEFAULT_PRESET", "ENV_ID", "HEADING_ENV_ID", "OBS_DTYPES",
-           "REGISTERED_MAX_EPISODE_STEPS", "RENDER_MODES", "RESET_OPTIONS",
+__all__ = ["DEFAULT_PRESET", "ENV_ID", "HEADING_ENV_ID", "OBSERVATION_HIGH", "OBS_DTYPES",
+           "REGISTERED_KWARGS", "REGISTERED_MAX_EPISODE_STEPS", "RENDER_MODES",
+           "RESET_OPTIONS", "SI_KWARGS",
            "IonocraftEnv", "IonocraftHeadingEnv", "IonocraftVectorEnv",
            "make_registered_env", "make_registered_heading_env", "register"]

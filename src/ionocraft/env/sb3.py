@@ -12,8 +12,10 @@ SB3's vector API differs from Gymnasium's in three ways, and the adapter does ea
 * seeding goes through ``venv.seed(s)`` before ``reset()`` (the batched env draws every
   robot from one generator seeded with ``s``).
 
-Defaults follow SB3's conventions: actions in Box(-1, 1) (``normalize_actions=True``) and
-float32 observations; any :class:`~ionocraft.env.IonocraftVectorEnv` keyword overrides them.
+Defaults are the registered env's (:data:`ionocraft.registration.REGISTERED_KWARGS`, SB3's
+conventions): actions in Box(-1, 1) (``normalize_actions=True``), float32 observations in a
+finite box (``bounded_obs=True``) and the ``sliding_alive`` reward, whose crash costs; any
+:class:`~ionocraft.env.IonocraftVectorEnv` keyword overrides them.
 Needs ``stable-baselines3`` (the ``dev`` extra)::
 
     from stable_baselines3 import PPO
@@ -38,6 +40,7 @@ except ImportError as exc:  # pragma: no cover - the dev extra has it
                       "'stable-baselines3>=2.3' (or ionocraft's dev extra)") from exc
 
 from ionocraft.env.vector import IonocraftVectorEnv
+from ionocraft.registration import REGISTERED_KWARGS
 
 
 class IonocraftSB3VecEnv(VecEnv):
@@ -47,8 +50,8 @@ class IonocraftSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int = 1, env: IonocraftVectorEnv | None = None,
                  **kwargs: Any) -> None:
         if env is None:
-            kwargs.setdefault("normalize_actions", True)
-            kwargs.setdefault("obs_dtype", np.float32)
+            for key, value in REGISTERED_KWARGS.items():
+                kwargs.setdefault(key, value)
             env = IonocraftVectorEnv(num_envs, **kwargs)
         elif kwargs:
             raise TypeError("give either env or IonocraftVectorEnv keywords, not both")
@@ -85,7 +88,7 @@ class IonocraftSB3VecEnv(VecEnv):
             env._steps[ended] = 0
             assert env.sim is not None
             obs = obs.copy()
-            obs[ended] = env.sim.state[ended].astype(env.obs_dtype)
+            obs[ended] = env._observe(env.sim.state[ended])
         return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:

@@ -64,9 +64,10 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
                  max_steps: int | None = None, crash_angle_deg: float | None = None,
                  backend: str = "numba", obs_dtype: DTypeLike = np.float64,
                  normalize_actions: bool = False, render_mode: str | None = None,
-                 robot: dict[str, Any] | None = None) -> None:
+                 robot: dict[str, Any] | None = None, bounded_obs: bool = False) -> None:
         self._configure(preset, actuation, reward, variation, noise_std, max_steps,
-                        crash_angle_deg, backend, obs_dtype, normalize_actions, robot)
+                        crash_angle_deg, backend, obs_dtype, normalize_actions, robot,
+                        bounded_obs)
         self.render_mode = _render_mode(render_mode, RENDER_MODES)
         fps = 1.0 / self.params.control_dt_s
         self.metadata = {**type(self).metadata,
@@ -104,7 +105,7 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
             self._record()
             if self.render_mode == "human":
                 self.render()
-        return (self.sim.state[0].astype(self.obs_dtype),
+        return (self._observe(self.sim.state[0]),
                 {"inertia_kg_m2": robots.inertia[0].copy()})
 
     def step(self, action: NDArray[np.float64]) -> (
@@ -138,8 +139,8 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
             self._record()
             if self.render_mode == "human":
                 self.render()
-        return x.astype(self.obs_dtype), reward, crash, truncated, {"forces_N": u.copy(),
-                                                                    "crashed": crash}
+        return self._observe(x), reward, crash, truncated, {"forces_N": u.copy(),
+                                                            "crashed": crash}
 
     # -------------------------------------------------------------------- rendering
     def _record(self) -> None:

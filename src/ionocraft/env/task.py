@@ -16,7 +16,8 @@ from ionocraft.env.checks import (
     _obs_dtype,
     _positive_int,
 )
-from ionocraft.params import N_ACTIONS, N_STATES, IonocraftParams, robot_params
+from ionocraft.env.observation import observation_box, observe
+from ionocraft.params import N_ACTIONS, IonocraftParams, robot_params
 from ionocraft.rewards import Reward, get_reward
 from ionocraft.robots import RobotBatch, initial_states
 from ionocraft.sim import BACKENDS
@@ -32,11 +33,11 @@ class _Task:
     def _configure(self, preset: str | IonocraftParams, actuation: str, reward: str | Reward,
                    variation: bool, noise_std: float | None, max_steps: int | None,
                    crash_angle_deg: float | None, backend: str, obs_dtype: DTypeLike,
-                   normalize_actions: bool, robot: dict[str, Any] | None = None) -> None:
+                   normalize_actions: bool, robot: dict[str, Any] | None = None,
+                   bounded_obs: bool = False) -> None:
         self.params = robot_params(preset, robot, "robot")
         low, high = action_bounds(actuation, self.params)  # validates actuation
         self.actuation = actuation
-        self.reward_fn = get_reward(reward)
         self.variation = _flag("variation", variation)
         self.noise_std = self.params.noise_std if noise_std is None else _noise_std(noise_std)
         self.max_steps: int | None = (self.params.max_steps if max_steps is None
@@ -44,6 +45,7 @@ class _Task:
         """Episode length in control steps; ``None``: the env never truncates by itself."""
         self.crash_angle_rad = (self.params.max_attitude_rad if crash_angle_deg is None
                                 else _crash_angle_rad(crash_angle_deg))
+        self.reward_fn = get_reward(reward, crash_angle_rad=self.crash_angle_rad)
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; choose from {BACKENDS}")
         self.backend = backend
@@ -53,8 +55,13 @@ class _Task:
         self._single_action_space: spaces.Box = (
             spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32) if self.normalize_actions
             else spaces.Box(low, high, (N_ACTIONS,), np.float64))
-        big = float(np.finfo(self.obs_dtype).max)
-        self._single_observation_space = spaces.Box(-big, big, (N_STATES,), self.obs_dtype)
+        self.bounded_obs = _flag("bounded_obs", bounded_obs)
+        """Finite observation box, observations clipped into it (:mod:`ionocraft.env.observation`)."""
+        self._single_observation_space = observation_box(self.obs_dtype, self.bounded_obs)
+
+    def _observe(self, x: NDArray[np.float64]) -> NDArray[Any]:
+        """States (..., 12) as observations: ``obs_dtype``, clipped into the box if bounded."""
+        return observe(x, self._single_observation_space, self.bounded_obs)
 
     def _commands(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         """Validated actions to actuation-space commands (the simulator clips those)."""

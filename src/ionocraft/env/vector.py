@@ -39,7 +39,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
     KEYWORDS = ("num_envs", "preset", "actuation", "reward", "variation", "noise_std",
                 "max_steps", "max_episode_steps", "crash_angle_deg", "backend", "obs_dtype",
-                "normalize_actions", "render_mode", "robot")
+                "normalize_actions", "render_mode", "robot", "bounded_obs")
 
     def __init__(self, num_envs: int = 1, preset: str | IonocraftParams = DEFAULT_PRESET, *,
                  actuation: str = "force", reward: str | Reward = "sliding",
@@ -48,7 +48,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
                  crash_angle_deg: float | None = None, backend: str = "numba",
                  obs_dtype: DTypeLike = np.float64, normalize_actions: bool = False,
                  render_mode: str | None = None, robot: dict[str, Any] | None = None,
-                 **unknown: Any) -> None:
+                 bounded_obs: bool = False, **unknown: Any) -> None:
         if unknown:
             hints = [f"{k!r} (did you mean {close[0]!r}?)" if close else repr(k)
                      for k in sorted(unknown)
@@ -59,7 +59,8 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
         if max_steps is None and max_episode_steps is not None and max_episode_steps != -1:
             max_steps = _positive_int("max_episode_steps", max_episode_steps)
         self._configure(preset, actuation, reward, variation, noise_std, max_steps,
-                        crash_angle_deg, backend, obs_dtype, normalize_actions, robot)
+                        crash_angle_deg, backend, obs_dtype, normalize_actions, robot,
+                        bounded_obs)
         if max_steps is None and max_episode_steps == -1:
             self.max_steps = None
         self.render_mode = _render_mode(render_mode, ())
@@ -108,7 +109,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
         self._needs_reset[:] = False
         info = {"inertia_kg_m2": robots.inertia.copy(),
                 "_inertia_kg_m2": np.ones(self.num_envs, dtype=bool)}
-        return self.sim.state.astype(self.obs_dtype), info
+        return self._observe(self.sim.state), info
 
     def step(self, actions: NDArray[np.float64]) -> (
         tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_],
@@ -158,6 +159,6 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
             inertia[resetting] = self.sim.robots.inertia[resetting]
             info["inertia_kg_m2"] = inertia
             info["_inertia_kg_m2"] = ~stepped
-        return x.astype(self.obs_dtype), reward, term, trunc, info
+        return self._observe(x), reward, term, trunc, info
 
 
