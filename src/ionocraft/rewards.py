@@ -176,7 +176,8 @@ REWARDS: dict[str, Reward] = {"sliding_sq": sliding_sq_reward, "sliding": slidin
 WINDOW_REWARDS = ("sliding_sq", "sliding", "progress", "heading", "sliding_alive")
 """Rewards with an attitude window eta, set by ``NAME@DEG``."""
 _WINDOWED: dict[str, Callable[..., Any]] = {k: REWARDS[k] for k in WINDOW_REWARDS}
-CRASH_REWARDS = ("sliding_alive",)
+_CRASHING: dict[str, Callable[..., Any]] = {"sliding_alive": sliding_alive_reward}
+CRASH_REWARDS = tuple(_CRASHING)
 """Rewards that read the crash angle (an env passes its own to :func:`get_reward`)."""
 
 
@@ -225,7 +226,7 @@ def get_reward(reward: str | Reward, crash_angle_rad: float | None = None) -> Re
         return HeadingReward(DEFAULT_ETA_RAD if deg is None else math.radians(deg))
     if name in CRASH_REWARDS and crash_angle_rad is not None:
         eta = DEFAULT_ETA_RAD if deg is None else math.radians(deg)
-        return functools.partial(REWARDS[name], eta_rad=eta,
+        return functools.partial(_CRASHING[name], eta_rad=eta,
                                  crash_angle_rad=float(crash_angle_rad))
     if deg is None:
         return REWARDS[name]

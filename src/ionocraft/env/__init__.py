@@ -76,8 +76,8 @@ Modules: :mod:`~ionocraft.env.single` (``IonocraftEnv``), :mod:`~ionocraft.env.h
 from __future__ import annotations
 
 from ionocraft.env.checks import OBS_DTYPES, RESET_OPTIONS
-from ionocraft.env.observation import OBSERVATION_HIGH
 from ionocraft.env.heading import IonocraftHeadingEnv, make_registered_heading_env
+from ionocraft.env.observation import OBSERVATION_HIGH
 from ionocraft.env.render import RENDER_MODES
 from ionocraft.env.single import IonocraftEnv, make_registered_env
 from ionocraft.env.task import DEFAULT_PRESET

@@ -56,7 +56,7 @@ class _Task:
             spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32) if self.normalize_actions
             else spaces.Box(low, high, (N_ACTIONS,), np.float64))
         self.bounded_obs = _flag("bounded_obs", bounded_obs)
-        """Finite observation box, observations clipped into it (:mod:`ionocraft.env.observation`)."""
+        """A finite observation box, observations clipped into it (:mod:`.observation`)."""
         self._single_observation_space = observation_box(self.obs_dtype, self.bounded_obs)
 
     def _observe(self, x: NDArray[np.float64]) -> NDArray[Any]:
