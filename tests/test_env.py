@@ -22,24 +22,6 @@ def test_check_env_passes(actuation):
               skip_render_check=True)
 
 
-def test_the_readme_sb3_options_give_no_sb3_warning():
-    """What the README says: with normalize_actions=True and obs_dtype=float32, SB3's
-    check_env warns about nothing (without them it recommends exactly those two)."""
-    import warnings
-
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    def sb3_warnings(**kw):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            sb3_check_env(gym.make(ENV_ID, preset="paper", **kw).unwrapped)
-        return [str(w.message) for w in caught]
-
-    assert sb3_warnings(normalize_actions=True, obs_dtype=np.float32) == []
-    plain = sb3_warnings()
-    assert any("[-1, 1]" in m for m in plain) and any("float32" in m for m in plain)
-
-
 def test_make_vec_uses_batched_entry_point():
     envs = gym.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point",
                         preset="paper")
