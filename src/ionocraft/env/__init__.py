@@ -3,22 +3,45 @@
 Both run on :class:`ionocraft.sim.BatchSimulator` (one copy of the physics); the vector env
 steps all its robots in one call of the compiled kernel.
 
+Two sets of defaults. ``gym.make(ENV_ID)`` and ``gym.make_vec(ENV_ID, ...)`` (and the SB3
+adapter :mod:`ionocraft.env.sb3`) are RL-ready, following Gymnasium's and SB3's conventions:
+the registration's ``kwargs`` (:data:`REGISTERED_KWARGS`) are ``normalize_actions=True``,
+``obs_dtype="float32"``, ``bounded_obs=True`` and ``reward="sliding_alive"``, so actions lie in
+Box(-1, 1, (4,), float32), observations in a finite float32 box (``observation_space.sample()``
+works) and a crash costs; SB3's ``check_env`` warns about nothing. The classes
+``IonocraftEnv(...)`` / ``IonocraftVectorEnv(...)`` keep the SI defaults the MBRL pipeline,
+the reproduction and the committed results fly with: thruster forces in N, float64
+observations in Box(-max, max), the paper's ``sliding`` reward. Each keyword overrides its
+default either way; ``gym.make(ENV_ID, **SI_KWARGS)`` is the class's behaviour under the
+registered id.
+
 =================  =====================================================================
-observation        Box(-max, max, (12,), ``obs_dtype``) with max the largest finite value
-                   of ``obs_dtype`` (float64 default, or float32): x = [X, Y, Z, psi,
-                   theta, phi, v_x, v_y, v_z, omega_x, omega_y, omega_z] (m, rad, m/s,
-                   rad/s), noise included. Observations are always finite (see below).
-action             ``normalize_actions=False`` (default): Box(low, high, (4,), float64), per
-                   thruster, in the actuation space: ``force`` N in [0, F_max]
-                   (F_max = 0.75 mN), ``current`` A in [0, 0.5 mA], ``voltage`` V in
-                   [0, 2100] (no current below 1650 V).
-                   ``normalize_actions=True``: Box(-1, 1, (4,), float32), mapped affinely
-                   onto the same range, ``-1 -> low``, ``+1 -> high`` (what SB3 expects).
+observation        x = [X, Y, Z, psi, theta, phi, v_x, v_y, v_z, omega_x, omega_y, omega_z]
+                   (m, rad, m/s, rad/s; psi not wrapped), noise included, as ``obs_dtype``
+                   (float64 class default, float32 registered default); always finite (see
+                   below). ``bounded_obs=True`` (registered default): Box(-high, high, (12,),
+                   ``obs_dtype``), high = [1e4 m (X, Y, Z), 1e3 rad (psi), pi/2 (theta), pi
+                   (phi), 1e3 m/s (v), 1e3 rad/s (omega)] (:data:`OBSERVATION_HIGH`), bounds a
+                   registered 10 s episode cannot reach; the observation (not the simulated
+                   state) is clipped into the box, so it is always inside the space
+                   (:mod:`ionocraft.env.observation`). ``bounded_obs=False`` (class
+                   default): Box(-max, max) with max the largest finite value of
+                   ``obs_dtype``, the state unclipped (``sample()`` is undefined there).
+action             ``normalize_actions=False`` (class default): Box(low, high, (4,),
+                   float64), per thruster, in the actuation space: ``force`` N in
+                   [0, F_max] (F_max = 0.75 mN), ``current`` A in [0, 0.5 mA], ``voltage``
+                   V in [0, 2100] (no current below 1650 V).
+                   ``normalize_actions=True`` (registered default): Box(-1, 1, (4,),
+                   float32), mapped affinely onto the same range, ``-1 -> low``,
+                   ``+1 -> high`` (what SB3 expects).
                    Out-of-bounds actions are clipped; see "Bad input" for what raises.
 control step       10 ms zero-order hold, ten 1 ms integrator substeps (preset rates)
-reward             pluggable pure function of the new state (``rewards.REWARDS``);
-                   default ``sliding``: |psi| if |phi|, |theta| < 10 deg else
-                   -(theta^2 + phi^2)
+reward             pluggable pure function of the new state (``rewards.REWARDS``).
+                   Class default ``sliding`` (the paper's): |psi| if |phi|, |theta| < 10 deg
+                   else -(theta^2 + phi^2). Registered default ``sliding_alive``: the same
+                   plus 1.5 per step flown, and -10 on the step that crashes (at the env's
+                   ``crash_angle_deg``), so a shorter flight earns less
+                   (:func:`ionocraft.rewards.sliding_alive_reward`)
 terminated         |theta| > 45 deg or |phi| > 45 deg (crash; ``crash_angle_deg``)
 truncated          ``IonocraftEnv(...)``: after ``max_steps`` control steps (1000 = 10 s).
                    ``gym.make(ENV_ID)``: Gymnasium's ``TimeLimit`` owns the episode length
@@ -69,6 +92,7 @@ batched ``compute_reward`` of Gymnasium's goal envs (see :mod:`ionocraft.env.hea
 Modules: :mod:`~ionocraft.env.single` (``IonocraftEnv``), :mod:`~ionocraft.env.heading`
 (``IonocraftHeadingEnv``), :mod:`~ionocraft.env.vector` (``IonocraftVectorEnv``),
 :mod:`~ionocraft.env.task` (the configuration the single and vector envs share),
+:mod:`~ionocraft.env.observation` (the finite observation box and its clip),
 :mod:`~ionocraft.env.checks` (argument and action checks), :mod:`~ionocraft.env.render`
 (the matplotlib frame).
 """

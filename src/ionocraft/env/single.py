@@ -27,10 +27,18 @@ from ionocraft.sim import BatchSimulator, SimulationError
 class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
     """One ionocraft. See :mod:`ionocraft.env` for the spaces, reward and episode ends.
 
+    The defaults here are SI (forces in N, float64 observations in an unbounded box, the
+    paper's ``sliding`` reward), what the MBRL pipeline and the committed results use;
+    ``gym.make("ionocraft/Ionocraft-v0")`` passes the RL defaults instead
+    (:data:`ionocraft.registration.REGISTERED_KWARGS`: ``normalize_actions=True``,
+    ``obs_dtype="float32"``, ``bounded_obs=True``, ``reward="sliding_alive"``).
+
     Args:
         preset: ``"paper"`` (default, as the CLI), ``"physical"`` or an ``IonocraftParams``.
         actuation: ``"force"`` (default), ``"current"`` or ``"voltage"``.
-        reward: name in ``rewards.REWARDS`` or ``f(x, u) -> r``.
+        reward: name in ``rewards.REWARDS`` (default ``"sliding"``, the paper's;
+            ``"sliding_alive"`` adds an alive bonus and a crash penalty at this env's
+            ``crash_angle_deg``) or ``f(x, u) -> r``.
         variation: sample a new robot (inertia, beta) and initial attitude per episode.
         noise_std: state-noise sigma per control step, finite and >= 0 (default: the
             preset's, 0.01).
@@ -40,8 +48,8 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
         crash_angle_deg: termination angle in (0, 90) deg (default 45), or ``math.inf`` for
             no crash check.
         backend: ``"numba"`` (default), ``"numpy"`` or ``"torch"``.
-        obs_dtype: ``np.float64`` (default) or ``np.float32`` observations (the state is
-            simulated in float64 either way).
+        obs_dtype: ``np.float64`` (default) or ``np.float32`` observations (or their names;
+            the state is simulated in float64 either way).
         normalize_actions: ``True``: actions in Box(-1, 1, (4,), float32), mapped affinely
             onto the actuation range (``-1 -> low``, ``+1 -> high``); ``False`` (default):
             actions in actuation units.
@@ -50,6 +58,10 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
             (:func:`ionocraft.params.robot_params`), e.g. ``{"inertia_set":
             "imu_5mm_x_error"}`` or ``{"mass_kg": 6e-5, "beta_spread": 0.1}``; an unknown
             key or a bad value is a ``ValueError`` naming ``robot.KEY``. Default: none.
+        bounded_obs: ``True``: observations in the finite box of
+            :data:`ionocraft.env.observation.OBSERVATION_HIGH` (physical bounds a 10 s episode
+            cannot reach), the observation clipped into it; ``False`` (default):
+            Box(-max, max) of ``obs_dtype``, the state unclipped.
 
     ``metadata["render_fps"]`` is the control rate, 1 / ``control_dt_s`` (100 for the
     presets' 10 ms step): one frame per step, so a video written at that rate (e.g. by
@@ -232,7 +244,9 @@ class IonocraftEnv(_Task, gym.Env[NDArray[Any], NDArray[Any]]):
 def make_registered_env(**kwargs: Any) -> IonocraftEnv:
     """Entry point of ``gym.make(ENV_ID, ...)``: an :class:`IonocraftEnv` that leaves the
     episode length to Gymnasium's ``TimeLimit`` (``max_episode_steps``), unless ``max_steps``
-    is passed explicitly."""
+    is passed explicitly. ``gym.make`` passes the registration's RL defaults
+    (:data:`ionocraft.registration.REGISTERED_KWARGS`) with the caller's keywords over them;
+    called directly, this takes the class's defaults."""
     env = IonocraftEnv(**kwargs)
     if kwargs.get("max_steps") is None:
         env.max_steps = None

@@ -26,7 +26,10 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
     ``max_episode_steps`` (``gym.make_vec`` passes the registration's 1000; used when
     ``max_steps`` is not given; -1: no time limit). ``render_mode`` must be ``None``: render
     one robot with :class:`IonocraftEnv`. An unknown keyword argument raises ``TypeError``
-    naming it and the allowed ones.
+    naming it and the allowed ones. Its defaults are the class's (SI, as
+    :class:`IonocraftEnv`); ``gym.make_vec("ionocraft/Ionocraft-v0", ...)`` passes the
+    registration's RL defaults (:data:`ionocraft.registration.REGISTERED_KWARGS`), so the
+    registered single and vector envs have the same spaces and reward.
 
     Autoreset is Gymnasium's next-step mode: the step after an episode ends resets that
     robot (its action is ignored, reward 0). ``info`` is batched as by
