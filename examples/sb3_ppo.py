@@ -1,12 +1,13 @@
-"""Train Stable-Baselines3 PPO on the ionocraft env (normalised actions, float32 observations).
+"""Train Stable-Baselines3 PPO on the registered ionocraft env, with its RL defaults.
 
     python examples/sb3_ppo.py                        # 20k steps, ~20 s on one core
     python examples/sb3_ppo.py --timesteps 200000 --preset physical
 
-The env is ``gym.make("ionocraft/Ionocraft-v0", normalize_actions=True,
-obs_dtype=np.float32)``: actions in [-1, 1]^4 mapped onto the thrusters' 0 to 0.75 mN, the
-default ``sliding`` reward (|yaw| while roll and pitch stay within 10 deg) and Gymnasium's
-``TimeLimit`` of 1000 control steps (10 s).
+The env is plain ``gym.make("ionocraft/Ionocraft-v0")``, whose registered defaults are
+SB3's conventions: actions in [-1, 1]^4 mapped onto the thrusters' 0 to 0.75 mN, float32
+observations in a finite box, the ``sliding_alive`` reward (the paper's ``sliding``, |yaw|
+while roll and pitch stay within 10 deg and -(theta^2 + phi^2) outside, plus 1.5 per step
+flown and -10 for a crash) and Gymnasium's ``TimeLimit`` of 1000 control steps (10 s).
 
 Before and after training it prints, over ``--episodes`` evaluation episodes with the
 policy's deterministic actions: the mean episode length (control steps of 10 ms; a crash,
@@ -14,9 +15,10 @@ policy's deterministic actions: the mean episode length (control steps of 10 ms;
 (deg/s) and the mean return. Needs ``pip install stable-baselines3``; without it the script
 says so and exits 0.
 
-Expect a short run to raise the return mostly by crashing sooner: ``sliding`` is negative
-outside the 10 deg window and a crash ends the episode without a penalty, so ending early
-is the cheapest first improvement. Spinning in the window takes far longer training.
+Every step flown earns at least 0.27 and a crash costs 10, so a short run raises the return
+by flying longer (with the paper's ``sliding`` alone, ``reward="sliding"``, it would learn to
+crash sooner: that reward is negative outside the window and a crash ends the episode at no
+cost). Spinning in the window takes far longer training.
 """
 
 from __future__ import annotations
@@ -35,8 +37,7 @@ from ionocraft.params import PSI
 
 
 def make_env(preset: str, variation: bool) -> gym.Env:
-    return gym.make(ENV_ID, preset=preset, variation=variation, normalize_actions=True,
-                    obs_dtype=np.float32)
+    return gym.make(ENV_ID, preset=preset, variation=variation)
 
 
 def evaluate(model, preset: str, variation: bool, episodes: int, seed: int) -> dict[str, float]:

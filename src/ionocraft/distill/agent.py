@@ -15,8 +15,9 @@ actuation)::
 
 The agent takes the env's observation (the 12-state with the env's noise), keeps only what
 the student sees (:func:`~ionocraft.distill.student.observe`) and returns the forces in the
-env's action space: newtons, or the env's normalised [-1, 1] when it was made with
-``normalize_actions=True``.
+env's action space: the normalised [-1, 1] of ``normalize_actions=True`` (the registered
+env's default), or newtons (``IonocraftEnv(...)``'s default, or ``gym.make(...,
+normalize_actions=False)``).
 
 As a reference controller (``ionocraft mbrl --references student=PATH``, or
 ``reproduce``'s references): ``student=PATH`` flies the policy file at PATH on the run's
