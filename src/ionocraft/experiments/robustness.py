@@ -144,13 +144,3 @@ def _plain(value: Any) -> Any:
     if isinstance(value, tuple | list):
         return [_plain(v) for v in value]
     return value
-
-
-def parse_key(key: str) -> dict[str, str] | None:
-    """``robustness/<preset>/<robot>/<controller>/seed<k>`` as its parts (None: not one)."""
-    parts = key.split("/")
-    if len(parts) != 5 or parts[0] != "robustness" or not parts[4].startswith("seed"):
-        return None
-    effect, _, strength = parts[2].partition("_")
-    return {"preset": parts[1], "robot": parts[2], "effect": effect,
-            "strength": strength or NONE, "controller": parts[3], "seed": parts[4][4:]}
