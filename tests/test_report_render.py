@@ -175,3 +175,47 @@ def test_flight_figures_say_when_the_run_folder_is_absent(tmp_path):
     for key in res:
         assert f"Not drawn for {key}: it is drawn from the run's flights" in text
     assert "Could not draw" not in text
+
+
+def _png_text(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return dict(im.text)
+
+
+def test_saved_figures_record_legend_size_points_and_percentages(tmp_path):
+    """save_figure's PNG text chunks, which the browser test of the report reads."""
+    fig, ax = plots.plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1, 2], [1, 2, 3], label="a line")
+    ax.legend(fontsize=7)
+    ax.text(0.5, 0.5, "118 % of the limit", transform=ax.transAxes)
+    meta = _png_text(plots.save_figure(fig, tmp_path / "f.png", dpi=144))
+    assert float(meta[plots.META_LEGEND_PX]) == pytest.approx(7 * 144 / 72)
+    assert meta[plots.META_POINTS] == "3" and meta[plots.META_PERCENT] == "118"
+    assert plots.META_NOTE not in meta
+    # one point: the figure says so instead of showing a lone dot
+    fig, ax = plots.plt.subplots()
+    ax.plot([10.0], [float("nan")], "o-")
+    meta = _png_text(plots.save_figure(fig, tmp_path / "g.png"))
+    assert meta[plots.META_POINTS] == "0" and "not enough data" in meta[plots.META_NOTE]
+
+
+def test_yaw_limit_figure_of_one_window_says_why_there_is_no_curve(tmp_path):
+    """The quick run measures one window: no single point on log axes, a note instead."""
+    from ionocraft.records import YAW_RATE
+    from ionocraft.report.yaw_limit_section import _plot_limits
+
+    rows = [{"preset": p, "collective": "free", "enforce": "substep", "window_deg": 10.0,
+             YAW_RATE: 13.8, "predicted_deg_s": 12.0} for p in ("paper", "physical")]
+    meta = _png_text(_plot_limits(rows, tmp_path / "yaw_limit.png"))
+    assert meta[plots.META_POINTS] == "1" and "one window measured" in meta[plots.META_NOTE]
+    rows += [r | {"window_deg": 20.0} for r in rows]
+    assert plots.META_NOTE not in _png_text(_plot_limits(rows, tmp_path / "two.png"))
+
+
+def test_tables_scroll_in_their_own_box():
+    doc = Document("t").add(Table(["a"] * 30, [["1"] * 30], caption="wide"))
+    html = doc.to_html()
+    assert "<div class='table-wrap'><table><caption>wide</caption>" in html
+    assert "div.table-wrap{overflow-x:auto" in html

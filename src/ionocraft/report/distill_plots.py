@@ -22,14 +22,11 @@ from ionocraft.report.distill_section import (
     sizes,
     width,
 )
-from ionocraft.report.plots import plt
+from ionocraft.report.plots import plt, save_figure
 
 
 def _save(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)
 
 
 def _panels(n: int, max_cols: int, row_in: float, extra_in: float) -> tuple[Any, Any]:

@@ -127,6 +127,15 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f} %"
 
 
+ABOVE_TEACHER = ("Above 100 % of the teacher: the student yawed faster than the teacher it "
+                 "imitates (it fits the teacher's forces only approximately, and a slightly "
+                 "different loop can yaw more, often at larger angles).")
+"""The captions' explanation of a student ratio above 100 %."""
+ABOVE_LIMIT = ("Above 100 % of the window's limit: the flights left the teacher's reward "
+               "window (see the largest angle), where the limit of the wider window is "
+               "higher; the limit is the noise-free optimum inside the window.")
+"""The students' table's explanation of a fraction of the limit above 100 %."""
+
 
 
 def _summary_table(doc: Document, flat: list[dict[str, Any]], out: Path) -> None:
@@ -147,7 +156,8 @@ def _summary_table(doc: Document, flat: list[dict[str, Any]], out: Path) -> None
             f"Teacher `{teacher}`, condition `{cond}`, {sel[0]['seeds']} seed(s). Yaw: "
             "median over every held-out flight of every seed (|psi_end - psi_0| / T; the "
             "published metric beside it); of the teacher: median over seeds of the ratio "
-            "of the seed's medians; largest angle: max(|theta|, |phi|) of any flight.")))
+            "of the seed's medians; largest angle: max(|theta|, |phi|) of any flight. "
+            + ABOVE_TEACHER + " " + ABOVE_LIMIT)))
 
 
 def targets(flat: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -199,7 +209,7 @@ def _targets_table(doc: Document, flat: list[dict[str, Any]], out: Path) -> None
                    for r in rows],
                   caption="Targets for the smallest and largest float32 student of each "
                           "method (yaw: median over seeds of the per-seed ratio; crashes "
-                          "pooled over seeds)."))
+                          "pooled over seeds). " + ABOVE_TEACHER))
 
 
 def curve_points(rs: list[dict[str, Any]], method: str, size: str) -> list[dict[str, Any]]:
@@ -253,7 +263,7 @@ def _labels_table(doc: Document, units: Units, out: Path) -> None:
                       caption="Teacher labels needed to reach 90 % of the teacher: the first "
                               "point of the median-over-seeds curve with yaw >= 90 % of the "
                               "teacher (median of per-seed ratios) and a crash rate (mean "
-                              "over seeds) at most the teacher's + 1/100."))
+                              "over seeds) at most the teacher's + 1/100. " + ABOVE_TEACHER))
 
 
 def trace_unit(units: Units) -> tuple[tuple[str, str], dict[str, Any]] | None:

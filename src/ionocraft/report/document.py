@@ -10,7 +10,8 @@ is a power, not bold (``cos(theta)**2``, ``x**-1`` stay literal; ``**bold**.`` a
 
 Both outputs start with a table of contents of the level-2 and level-3 headings (GitHub-style
 anchors, so the Markdown's links work on GitHub too). The HTML page embeds every figure as a
-base64 PNG data URI, so it can be mailed or archived as one file.
+base64 PNG data URI, so it can be mailed or archived as one file, and puts every table in a
+box of the page's width that scrolls sideways (a wide table never widens the page).
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ _CODE_SPAN = re.compile(r"(`+)(?:.+?)\1", re.DOTALL)
 _POWER = re.compile(r"(?<=[\w)\]])\*\*(?=[-+]?\d)")
 _STYLE = (
     "body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;"
-    "line-height:1.45;color:#222}table{border-collapse:collapse;margin:1rem 0}"
+    "line-height:1.45;color:#222}div.table-wrap{overflow-x:auto;max-width:100%;margin:1rem 0}"
+    "table{border-collapse:collapse}"
     "td,th{border:1px solid #ccc;padding:.3rem .6rem;text-align:right}th{background:#f3f3f3}"
     "td:first-child,th:first-child{text-align:left}figure{margin:1.5rem 0}"
     "img{max-width:100%}figcaption{color:#555;font-size:.9rem}"
@@ -216,11 +218,13 @@ def _toc_html(entries: list[tuple[int, str, str]]) -> str:
 
 
 def _table_html(b: Table) -> str:
-    """The table through the Markdown parser (so cells get inline Markdown), plus caption."""
+    """The table through the Markdown parser (so cells get inline Markdown), plus caption,
+    in a ``div.table-wrap`` box: a table wider than the page scrolls inside it, the page
+    does not."""
     md = ["| " + " | ".join(_cell(h) for h in b.header) + " |",
           "|" + "---|" * len(b.header)]
     md += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in b.rows]
     body = str(_markdown().render("\n".join(md))).strip()
     if b.caption and body.startswith("<table>"):
         body = f"<table><caption>{render_inline(b.caption)}</caption>" + body[len("<table>"):]
-    return body
+    return f"<div class='table-wrap'>{body}</div>"

@@ -12,7 +12,7 @@ import numpy as np
 from ionocraft.heading.commands import HeadingCommand
 from ionocraft.heading.metrics import TOLERANCE_DEG
 from ionocraft.report.heading_section import FASTEST, Groups
-from ionocraft.report.plots import plt
+from ionocraft.report.plots import plt, save_figure
 
 PANELS = (("step", {"paper": "heading_step90_L20", "physical": "heading_physical_step90_L20"}),
           ("ramp", {"paper": "heading_ramp_L20", "physical": "heading_physical_ramp_L20"}))
@@ -118,10 +118,7 @@ def plot_heading_vs_time(groups: Groups, res: dict[str, dict[str, Any]],
                       label=f"yaw limit, {FASTEST_WINDOW_DEG:g} deg window")]
     fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=10,
                frameon=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)
 
 
 __all__ = ["PANELS", "plot_heading_vs_time", "step_span", "trace_unit"]

@@ -29,7 +29,12 @@ import numpy as np  # noqa: E402
 from ionocraft.control.lie_bracket import PRIMITIVE_NAMES  # noqa: E402
 from ionocraft.paper import LIE_BRACKET_PEAK_DEG_S as PAPER_LIE_BRACKET_DEG_S  # noqa: E402
 from ionocraft.records import CRASHED, PUBLISHED, YAW_RATE, FlightMetric, TrialRow  # noqa: E402
-from ionocraft.report.plots import COLORS, integer_ticks, plot_euler_angles  # noqa: E402
+from ionocraft.report.plots import (  # noqa: E402
+    COLORS,
+    integer_ticks,
+    plot_euler_angles,
+    save_figure,
+)
 from ionocraft.runs import (  # noqa: E402
     RunLayout,
     load_trial_flights,
@@ -120,9 +125,7 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path,
     ax.legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(title or f"MBRL yaw control: median of {n_robots} robots, 35-65 / 5-95th "
                           "percentiles")
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=140)
 
 
 def plot_crash_rates(run_dirs: Sequence[str | Path], path: str | Path) -> Path:
@@ -143,9 +146,7 @@ def plot_crash_rates(run_dirs: Sequence[str | Path], path: str | Path) -> Path:
     ax.set_ylim(-3, 103)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, frameon=False)
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=140)
 
 
 def plot_seed_curves(curves: dict[str, list[dict[str, Any]]], path: str | Path,
@@ -155,7 +156,7 @@ def plot_seed_curves(curves: dict[str, list[dict[str, Any]]], path: str | Path,
     its 95 % band; ``nulls``: label -> hover median of the published metric (noise only)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4.6), layout="constrained")
     panels = ((PUBLISHED, "published metric max|psi| / 10 s (deg/s)"),
               (YAW_RATE, "|psi_end - psi_0| / T (deg/s)"), ("crash", "crashed (%)"))
     for i, (label, rows) in enumerate(curves.items()):
@@ -182,15 +183,13 @@ def plot_seed_curves(curves: dict[str, list[dict[str, Any]]], path: str | Path,
         integer_ticks(ax)
         ax.grid(alpha=0.3)
     axes[2].set_ylim(-3, 103)
-    lo0, hi0 = axes[0].get_ylim()
-    axes[0].set_ylim(lo0, lo0 + 1.55 * (hi0 - lo0))  # headroom: the legend above the data
-    axes[0].legend(fontsize=6.5, frameon=False, loc="upper left")
-    axes[2].legend(fontsize=6.5, frameon=False, loc="best")
+    # one legend under the panels (the runs, their noise-only nulls, the paper's line), in
+    # type the page shows at >= 9 px
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
     fig.suptitle(title or "MBRL over seeds: median of all flights, 95 % hierarchical "
                           "bootstrap band (seeds, then robots)", fontsize=10)
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=140)
 
 
 def pick_flight(run_dir: str | Path, trial: int | None = None) -> tuple[int, int]:
@@ -255,9 +254,7 @@ def plot_primitives(run_dir: str | Path, path: str | Path, trial: int | None = N
                  fontsize=8)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, frameon=False, loc="upper right")
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=140)
 
 
 def comparison_series(runs: dict[str, str | Path], labels: dict[str, str] | None = None) -> (
@@ -309,9 +306,7 @@ def plot_run_comparison(runs: dict[str, str | Path], path: str | Path,
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6.5, frameon=False, loc="lower right")
     axes[0][0].set_ylabel("median yaw rate (deg/s)")
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=140)
 
 
 def plot_planner_ceiling(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
@@ -346,9 +341,7 @@ def plot_planner_ceiling(rows: Sequence[dict[str, Any]], path: str | Path) -> Pa
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("median yaw rate (deg/s)")
     axes[0][-1].legend(fontsize=7, frameon=False)
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=140)
 
 
 def plot_run(run_dirs: Sequence[str | Path], fig_dir: str | Path) -> list[Path]:

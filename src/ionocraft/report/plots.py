@@ -1,11 +1,16 @@
 """Matplotlib figures. Every function takes data (arrays or loaded tables) and a path.
 
-Also small helpers other figure modules share: :func:`integer_ticks` (trial axes) and
-:data:`CRASH_LIMIT_DEG` (the |pitch|, |roll| limit drawn on Euler-angle plots).
+Also small helpers other figure modules share: :func:`integer_ticks` (trial axes),
+:data:`CRASH_LIMIT_DEG` (the |pitch|, |roll| limit drawn on Euler-angle plots),
+:func:`note_if_sparse` (a visible note on a panel with fewer than two data points) and
+:func:`save_figure`, which every figure goes through: it writes the PNG with what a reader
+of the page needs checked in its text chunks (:data:`META_LEGEND_PX`, :data:`META_POINTS`,
+:data:`META_PERCENT`, :data:`META_NOTE`; the browser test of the report reads them).
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.text import Text  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 from numpy.typing import ArrayLike  # noqa: E402
 
@@ -22,6 +28,98 @@ COLORS = {"roll": (0.0, 0.0, 200 / 255), "pitch": (200 / 255, 130 / 255, 0.0),
           "yaw": (10 / 255, 200 / 255, 20 / 255)}
 CRASH_LIMIT_DEG = 45.0
 """A flight ends when |pitch| or |roll| exceeds this (``IonocraftParams.max_attitude_rad``)."""
+
+
+META_LEGEND_PX = "ionocraft:min_legend_px"
+"""PNG text key: the smallest legend font of the figure in image pixels,
+``fontsize_pt * dpi / 72`` (absent: no legend). Shown at display width w of an image n pixels
+wide, the legend's text is ``min_legend_px * w / n`` screen pixels tall."""
+META_POINTS = "ionocraft:max_points"
+"""PNG text key: the most data points any one panel draws (finite points of lines and
+scatters in data coordinates, positive on a log axis; bars; images count as many)."""
+META_PERCENT = "ionocraft:max_percent"
+"""PNG text key: the largest ``N %`` any text of the figure shows (absent: none)."""
+META_NOTE = "ionocraft:note"
+"""PNG text key: the notes drawn on the figure by :func:`note_if_sparse` (absent: none)."""
+NOTE_GID = "ionocraft-note"
+_PERCENT = re.compile(r"(\d+(?:\.\d+)?)\s*%")
+
+
+def note_if_sparse(ax: Any, what: str) -> bool:
+    """Write a note across ``ax`` when it draws fewer than two data points (a single point
+    or none is not a curve); True if it did. ``what`` says what is missing, e.g.
+    ``"one window measured: the table has its value"``."""
+    if _panel_points(ax) >= 2:
+        return False
+    ax.text(0.5, 0.5, f"not enough data to draw: {what}", transform=ax.transAxes,
+            ha="center", va="center", fontsize=10, wrap=True, gid=NOTE_GID,
+            bbox={"facecolor": "white", "edgecolor": "0.5"})
+    return True
+
+
+def _panel_points(ax: Any) -> int:
+    """Data points one axes draws (see :data:`META_POINTS`)."""
+    logx, logy = ax.get_xscale() == "log", ax.get_yscale() == "log"
+
+    def visible(xy: Any) -> int:
+        a = np.asarray(xy, dtype=float).reshape(-1, 2)
+        ok = np.isfinite(a).all(axis=1)
+        if logx:
+            ok &= a[:, 0] > 0
+        if logy:
+            ok &= a[:, 1] > 0
+        return int(ok.sum())
+
+    n = 0
+    for ln in ax.lines:
+        if ln.get_transform() == ax.transData:
+            n = max(n, visible(ln.get_xydata()))
+    for c in ax.collections:
+        offs = c.get_offsets()
+        n = max(n, visible(offs) if len(offs) > 1 else len(c.get_paths()))
+    n = max(n, len(ax.patches) - (1 if ax.patch in ax.patches else 0))
+    if ax.images:
+        n = max(n, 2)
+    return n
+
+
+def figure_checks(fig: Any) -> dict[str, str]:
+    """The PNG text chunks :func:`save_figure` writes (see the ``META_*`` keys), measured
+    on the drawn figure."""
+    fig.canvas.draw()
+    dpi = float(fig.dpi)
+    legends = [lg for ax in fig.axes for lg in [ax.get_legend()] if lg is not None]
+    legends += list(fig.legends)
+    sizes = [t.get_fontsize() for lg in legends for t in lg.get_texts()]
+    texts = [t.get_text() for t in fig.findobj(Text) if t.get_visible()]
+    pct = [float(m.group(1)) for t in texts for m in _PERCENT.finditer(t)]
+    notes = [t.get_text() for t in fig.findobj(Text) if t.get_gid() == NOTE_GID]
+    meta = {META_POINTS: str(max((_panel_points(ax) for ax in fig.axes), default=0))}
+    if sizes:
+        meta[META_LEGEND_PX] = f"{min(sizes) * dpi / 72:.2f}"
+    if pct:
+        meta[META_PERCENT] = f"{max(pct):g}"
+    if notes:
+        meta[META_NOTE] = " | ".join(notes)
+    return meta
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 130) -> Path:
+    """Save ``fig`` as PNG at ``path`` (folders made) with :func:`figure_checks`'s text
+    chunks, and close it. A figure none of whose panels draws two data points gets
+    :func:`note_if_sparse`'s note on each panel (never a lone dot without a word)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.set_dpi(dpi)
+    meta = figure_checks(fig)
+    if int(meta[META_POINTS]) < 2 and META_NOTE not in meta:
+        for ax in fig.axes:
+            if ax.get_visible():
+                note_if_sparse(ax, "fewer than two data points")
+        meta = figure_checks(fig)
+    fig.savefig(path, dpi=dpi, metadata=meta)
+    plt.close(fig)
+    return path
 
 
 def integer_ticks(ax: Any, axis: str = "x") -> None:
@@ -64,9 +162,7 @@ def plot_euler_angles(t_s: ArrayLike, yaw_rad: ArrayLike, pitch_rad: ArrayLike,
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
     if title:
         ax.set_title(title, fontsize=10)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)
 
 
 def loop_area_rate(theta_rad: ArrayLike, phi_rad: ArrayLike, dt_s: float) -> float:
@@ -149,6 +245,4 @@ def plot_attitude_loop(states: ArrayLike, path: str | Path, *, dt_s: float = 0.0
     ax.legend(loc="upper right", fontsize=7, frameon=False)
     if title:
         ax.set_title(title, fontsize=10)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)

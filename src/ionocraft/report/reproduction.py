@@ -16,7 +16,7 @@ from typing import Any
 from ionocraft import paper as _paper
 from ionocraft.records import YAW_RATE
 from ionocraft.report.document import Document, Figure, Paragraph, Table
-from ionocraft.report.plots import plt
+from ionocraft.report.plots import plt, save_figure
 from ionocraft.report.sections import Section, draw_sections, with_prefix
 from ionocraft.runs import run_is_quick, write_csv
 from ionocraft.runtime.store import atomic_write_json, atomic_write_text
@@ -178,10 +178,7 @@ def _plot_table2(panels: list[_Panel], path: Path) -> Path:
             ax.grid(alpha=0.3)
             ax.title.set_fontsize(9)
             ax.legend(fontsize=7, frameon=False, loc="best")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)
 
 
 def _crash_claim(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:

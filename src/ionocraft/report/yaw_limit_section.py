@@ -26,12 +26,20 @@ import numpy as np
 from ionocraft.records import YAW_RATE, YawLimitRow
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.heading_section import is_heading_run
-from ionocraft.report.plots import plt
+from ionocraft.report.plots import note_if_sparse, plt, save_figure
 from ionocraft.report.sections import Section, with_prefix
 from ionocraft.rewards import reward_window_deg
 from ionocraft.runs import write_csv
 
 PREFIX = "yaw_limit/"
+ABOVE_LIMIT = (
+    "Above 100 % of the limit is no contradiction: the limit is the best yaw flown "
+    "noise-free from rest with |theta|, |phi| <= L, and a controller beyond it either flew "
+    "outside the window L (see its largest angle: the limit of the wider window is higher) or "
+    "gained yaw from the preset's noise (an unsigned |psi_end - psi_0| / T counts the noise's "
+    "drift, as the level-holding null shows).")
+"""The explanation every table and figure showing a fraction of the limit gives for values
+above 100 %."""
 
 
 def _rows(res: dict[str, dict[str, Any]]) -> list[YawLimitRow]:
@@ -126,18 +134,20 @@ def _plot_limits(rows: list[YawLimitRow], path: Path) -> Path:
         ax.minorticks_off()
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, frameon=False, loc="upper left")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+        note_if_sparse(ax, "one window measured, no curve; the table gives its limit")
+    return save_figure(fig, path, dpi=130)
 
 
 def _plot_loops(rows: list[YawLimitRow], path: Path) -> Path:
     keys = list(dict.fromkeys((r["preset"], r["collective"]) for r in rows
                               if r["enforce"] == "substep" and r.get("loop")))
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.4 * len(keys), 3.5),
+    ncol = min(2, len(keys))  # two panels a row: the legends stay legible on the page
+    nrow = -(-len(keys) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 3.5 * nrow),
                              constrained_layout=True, squeeze=False)
-    for ax, (preset, coll) in zip(axes[0], keys, strict=True):
+    for ax in axes.flat[len(keys):]:
+        ax.set_visible(False)
+    for ax, (preset, coll) in zip(axes.flat, keys, strict=False):
         sel = [r for r in rows if (r["preset"], r["collective"], r["enforce"])
                == (preset, coll, "substep") and r.get("loop")]
         for i, r in enumerate(sel):
@@ -152,10 +162,7 @@ def _plot_loops(rows: list[YawLimitRow], path: Path) -> Path:
         ax.title.set_fontsize(9)
         ax.legend(fontsize=6, frameon=False, loc="center")
         ax.grid(alpha=0.3)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)
 
 
 def _flown(sel: list[dict[str, Any]], t_full: float, signed: bool) -> dict[str, float]:
@@ -255,7 +262,7 @@ def _fractions(doc: Document, rows: list[YawLimitRow], res: dict[str, dict[str, 
                           "with T the full flight length, so a robot that crashed keeps only "
                           "the yaw it made before the crash; learned agents pooled over "
                           f"trials {FROM_TRIAL} to the last. The limit is noise-free from "
-                          "rest; MBRL flights fly under the preset's noise."))
+                          "rest; MBRL flights fly under the preset's noise. " + ABOVE_LIMIT))
 
 
 def _color(controller: str) -> str:
@@ -284,16 +291,16 @@ def _plot_fractions(flat: list[dict[str, Any]], path: Path) -> Path:
         for yi, f, c in zip(y, frac, crashed, strict=True):
             if c:
                 ax.barh(yi, f, color="none", edgecolor="k", hatch="//", lw=0)
+        for yi, f in zip(y, frac, strict=True):
+            if f > 100:
+                ax.text(f + 1, yi, f"{f:.0f} %", va="center", fontsize=6)
         ax.set_yticks(y, [f"{r['controller']} ({r['condition']})" for r in sel], fontsize=6)
         ax.axvline(80, ls="--", color="k", lw=0.8)
-        ax.set_xlim(min(0.0, min(frac) - 5), max(130.0, max(frac) + 5))
+        ax.set_xlim(min(0.0, min(frac) - 5), max(130.0, max(frac) + 15))
         ax.set_title(f"{preset} preset, window {w:g} deg", fontsize=9)
         ax.set_xlabel("fraction of the limit (%)", fontsize=8)
         ax.grid(alpha=0.3, axis="x")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=130)
 
 
 def _by_window(doc: Document, rows: list[YawLimitRow], res: dict[str, dict[str, Any]],
@@ -376,10 +383,11 @@ def _by_window(doc: Document, rows: list[YawLimitRow], res: dict[str, dict[str, 
                       "preset's noise the level-holding null drifts in yaw (its omega_z "
                       "noise integrates, and nothing can torque yaw back), so unsigned "
                       "numbers there include that drift. Aim: learned, >= 80 % of the "
-                      "limit, no crash.")))
+                      "limit, no crash. " + ABOVE_LIMIT)))
     doc.add(Figure(fig, "Each controller as a fraction of the limit of the window, per "
                         "window and condition (bars; hatched: some flights crashed). The "
-                        "dashed line is the aim, 80 %."))
+                        "dashed line is the aim, 80 %; bars above 100 % carry their "
+                        "value. " + ABOVE_LIMIT))
 
 
 HORIZONS = (1, 5, 10, 20)
