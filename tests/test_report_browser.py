@@ -21,7 +21,8 @@ rendered page:
 
 Chromium is the system's (Debian's ``chromium`` package, or ``$IONOCRAFT_CHROMIUM``), driven
 through Playwright's ``executable_path``: ``playwright install`` is never needed. Without
-either, the tests skip, saying which is missing.
+either, the tests skip, saying which is missing (CI sets ``IONOCRAFT_REQUIRE_BROWSER=1``, and
+then they fail).
 """
 
 from __future__ import annotations
@@ -54,13 +55,23 @@ def _chromium() -> str | None:
     return None
 
 
-sync_api = pytest.importorskip(
-    "playwright.sync_api", reason="playwright is not installed (pip install playwright; "
-    "the browser itself is the system's chromium, see this module's doc)")
+REQUIRED = os.environ.get("IONOCRAFT_REQUIRE_BROWSER", "") not in ("", "0")
+"""CI sets ``IONOCRAFT_REQUIRE_BROWSER=1`` (``.ci/run``): a missing browser then fails the
+tests instead of skipping them."""
+try:
+    from playwright import sync_api
+except ImportError:
+    if REQUIRED:
+        raise
+    pytest.skip("playwright is not installed (pip install playwright; the browser itself is "
+                "the system's chromium, see this module's doc)", allow_module_level=True)
 CHROMIUM = _chromium()
-pytestmark = pytest.mark.skipif(
-    CHROMIUM is None, reason="no Chromium executable (apt-get install chromium, or set "
-    "IONOCRAFT_CHROMIUM to one)")
+if CHROMIUM is None:
+    if REQUIRED:
+        raise RuntimeError("IONOCRAFT_REQUIRE_BROWSER is set but no Chromium executable was "
+                           "found (apt-get install chromium, or set IONOCRAFT_CHROMIUM)")
+    pytest.skip("no Chromium executable (apt-get install chromium, or set IONOCRAFT_CHROMIUM "
+                "to one)", allow_module_level=True)
 
 
 @pytest.fixture(scope="module")

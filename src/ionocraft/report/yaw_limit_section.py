@@ -160,7 +160,7 @@ def _plot_loops(rows: list[YawLimitRow], path: Path) -> Path:
         ax.set(xlabel="pitch theta (deg)", ylabel="roll phi (deg)", aspect="equal",
                title=f"{preset}, {coll} collective")
         ax.title.set_fontsize(9)
-        ax.legend(fontsize=6, frameon=False, loc="center")
+        ax.legend(fontsize=7, frameon=False, loc="center")
         ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=130)
 
