@@ -271,8 +271,8 @@ def sections() -> tuple[Section, ...]:
     (:mod:`~ionocraft.report.robustness_section`), the run's time and memory."""
     from ionocraft.report.distill_section import SECTION as DISTILL
     from ionocraft.report.heading_section import SECTION as HEADING
-    from ionocraft.report.robustness_section import SECTION as ROBUSTNESS
     from ionocraft.report.mbrl_section import SECTIONS as MBRL
+    from ionocraft.report.robustness_section import SECTION as ROBUSTNESS
     from ionocraft.report.yaw_limit_section import SECTION as YAW_LIMIT
 
     return (

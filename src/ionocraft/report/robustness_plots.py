@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ionocraft.report.plots import plt
+from ionocraft.report.plots import plt, save_figure
 from ionocraft.report.robustness_section import KEEP, LABELS, STRENGTH_ORDER, crash_rate
 
 STYLE = {"black_box": ("tab:blue", "o", "-"), "grey_box": ("tab:cyan", "s", "-"),
@@ -62,10 +62,7 @@ def plot_robustness(rows: list[dict[str, Any]], preset: str, path: Path) -> Path
     fig.legend(handles=handles, loc="outside lower center", ncol=4 if width >= 12 else 2,
                fontsize=10,
                frameon=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 __all__ = ["STYLE", "plot_robustness"]

@@ -45,6 +45,10 @@ LABELS = {"black_box": "black box (learned)", "grey_box": "grey box (learned)",
           "tracking": "tracking (learned)", "black_box/oracle": "oracle MPC (true model)",
           "tracking/oracle": "tracking law, exact inertia", "stabilised": "stabilised bracket "
           "(nominal design)", "student": "onboard student (nominal)"}
+ABOVE_NOMINAL = ("A share above 100 % of the nominal-robot yaw: the effect raised that "
+                 "controller's yaw (the median of few flights also scatters by tens of per "
+                 "cent).")
+"""The captions' explanation of a share above 100 %."""
 HAND_DESIGNED = ("stabilised", "student")
 """Lines designed or trained on the nominal robot (they know nothing of the effect)."""
 
@@ -226,7 +230,7 @@ def _draw(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         "stabilised bracket and the onboard student were designed or trained on the nominal "
         "robot; the oracle plans over the true, perturbed simulator. Yaw: median "
         "|psi_end - psi_0| / T over the flights; share: of the same controller's yaw on the "
-        "robot without effects (above 100 %: the effect helped it)."))
+        "robot without effects. " + ABOVE_NOMINAL))
     if tg:
         write_csv(out / "tables" / "robustness_targets.csv", tg)
         doc.add(Table(["preset", "effect (mid)", "controller", "yaw share", "",
@@ -237,7 +241,8 @@ def _draw(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                         "met" if t["crash_met"] else "**not met**"] for t in tg],
                       caption=f"Targets at the middle strength of every effect: learned "
                               f"controllers keep >= {100 * KEEP:.0f} % of their nominal-robot "
-                              "yaw and crash no more often than on the nominal robot."))
+                              "yaw and crash no more often than on the nominal robot. "
+                              + ABOVE_NOMINAL))
     for text in effect_statements(rows):
         doc.add(Paragraph(text))
     for preset in sorted({r["preset"] for r in rows}, key=lambda p: p != "paper"):
@@ -245,7 +250,8 @@ def _draw(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
         if path is not None:
             doc.add(Figure(path, caption=f"`{preset}`: each controller's yaw as a share of its "
                                          "own on the robot without effects (top) and its crash "
-                                         "rate (bottom), by effect and strength."))
+                                         "rate (bottom), by effect and strength. "
+                                         + ABOVE_NOMINAL))
         body = [[r["robot"], LABELS.get(r["line"], r["line"]), f"{r['flights']}",
                  _f(r["yaw_deg_s"]), _pct(r["yaw_share"]), f"{r['crashes']}/{r['flights']}",
                  _f(r["data_s"], 0)] for r in rows if r["preset"] == preset]
@@ -253,7 +259,7 @@ def _draw(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                        "share of nominal-robot yaw", "crashed", "model data (s)"], body,
                       caption=f"`{preset}`, every robot and controller (seeds pooled; "
                               "model data: the learned flights' median seconds of flight "
-                              "data behind their model)."))
+                              "data behind their model). " + ABOVE_NOMINAL))
 
 
 SECTION = Section("Robustness to unmodelled effects", _draw, with_prefix(PREFIX))
