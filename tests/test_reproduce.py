@@ -98,6 +98,10 @@ def test_packaged_config_and_quick_profile():
         for r in ("none", *(f"{e}_mid" for e in effects))}
     assert {k for k in extra if k.startswith("robustness/")} == robustness
     extra -= robustness
+    model_free = {f"model_free/{a}/{c}/seed{s}" for a in ("ppo", "sac")
+                  for c in ("nominal", "variation") for s in range(3)}
+    assert {k for k in extra if k.startswith("model_free/")} == model_free
+    extra -= model_free
     assert extra == heading | {"planner_ceiling/nominal", "planner_ceiling/variation",
                      "mbrl/grey_box_cem/nominal/seed0", "mbrl/grey_box_mppi/nominal/seed0",
                      "mbrl/grey_box_ensemble/nominal/seed0",

@@ -18,6 +18,8 @@ names.
 * Yaw-limit robustness flights (:mod:`ionocraft.control.yaw_limit.verify`):
   :func:`flight_rngs` -- flight k's stream is :func:`labelled_rng` of (seed,
   ``yaw-limit flight k``), so a flight's noise does not depend on how many fly.
+* Model-free baseline (:mod:`ionocraft.experiments.model_free`): :func:`model_free_seeds`
+  -- the learner's seed and the held-out robots' seed, both from the unit's seed.
 * Model training (:mod:`ionocraft.models.train`): :func:`as_torch_generator` -- a given
   generator, or one seeded with an int (:func:`torch_seeded`).
 
@@ -116,5 +118,20 @@ def flight_rngs(seed: int, n_flights: int,
     return [labelled_rng(seed, f"{label} {k}") for k in range(int(n_flights))]
 
 
-__all__ = ["as_torch_generator", "flight_rngs", "labelled_rng", "make_generators", "np_rng",
-           "robot_generators", "seed_sequence", "torch_generator", "torch_seeded"]
+MODEL_FREE_TRAIN, MODEL_FREE_EVAL = 0, 1
+"""The spawn keys of the model-free baseline's two streams (:func:`model_free_seeds`)."""
+
+
+def model_free_seeds(seed: int) -> tuple[int, int]:
+    """(train, eval) 31-bit seeds of the model-free baseline: the first word of
+    ``SeedSequence(seed, spawn_key=(k,))`` for k = 0 (SB3's ``seed``: its torch, NumPy and
+    action-space generators, and the training env's robots) and k = 1 (the held-out robots:
+    their inertia, start states and state noise)."""
+    return tuple(  # type: ignore[return-value]
+        int(np.random.SeedSequence(int(seed), spawn_key=(k,)).generate_state(1)[0] >> 1)
+        for k in (MODEL_FREE_TRAIN, MODEL_FREE_EVAL))
+
+
+__all__ = ["as_torch_generator", "flight_rngs", "labelled_rng", "make_generators",
+           "model_free_seeds", "np_rng", "robot_generators", "seed_sequence", "torch_generator",
+           "torch_seeded"]

@@ -100,6 +100,7 @@ def build_units(cfg: ReproduceConfig) -> list[Unit]:
                           cost=cost))
     units += _distill_units(cfg) if cfg.beyond else []
     units += _heading_units(cfg) if cfg.beyond else []
+    units += cfg.model_free.units() if cfg.beyond else []
     units += (cfg.robustness.units(cfg.mbrl.base, cfg.mbrl.reference_trials) if cfg.beyond
               else [])
     m = cfg.mbrl

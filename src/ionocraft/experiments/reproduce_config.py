@@ -13,6 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ionocraft.experiments.model_free import ModelFreeConfig
 from ionocraft.experiments.robustness import RobustnessSection
 from ionocraft.params import PRESETS
 from ionocraft.runtime.config import ConfigError, deep_merge, from_dict, load_toml
@@ -369,6 +370,7 @@ class ReproduceConfig:
     distill: DistillSection = field(default_factory=DistillSection)
     heading: HeadingFastestConfig = field(default_factory=HeadingFastestConfig)
     robustness: RobustnessSection = field(default_factory=RobustnessSection)
+    model_free: ModelFreeConfig = field(default_factory=ModelFreeConfig)
     quick: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

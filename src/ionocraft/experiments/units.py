@@ -197,3 +197,20 @@ def distill_unit(settings: dict[str, Any], workdir: Path) -> dict[str, Any]:
     from ionocraft.experiments.distill import distill_experiment
 
     return distill_experiment(settings, workdir)
+
+
+def model_free_unit(algo: str, condition: str, seed: int, budget_s: float,
+                    checkpoints_s: list[float], n_envs: int, preset: str, reward: str,
+                    episode_s: float, eval_robots: int, eval_s: float,
+                    hyperparameters: dict[str, Any], workdir: Path) -> dict[str, Any]:
+    """PPO or SAC (Stable-Baselines3) on the yaw task, evaluated at checkpoints of seconds
+    of flight data (:func:`ionocraft.experiments.model_free.model_free_run`); ImportError
+    with the install line if stable-baselines3 is missing."""
+    from ionocraft.experiments.model_free import model_free_run
+    from ionocraft.runtime.runner import unit_progress
+
+    return model_free_run(algo, condition, seed, budget_s=budget_s,
+                          checkpoints_s=checkpoints_s, n_envs=n_envs, preset=preset,
+                          reward=reward, episode_s=episode_s, eval_robots=eval_robots,
+                          eval_s=eval_s, hyperparameters=hyperparameters,
+                          progress=unit_progress)
