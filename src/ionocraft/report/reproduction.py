@@ -268,10 +268,12 @@ def sections() -> tuple[Section, ...]:
     (:mod:`~ionocraft.report.yaw_limit_section`), the onboard students
     (:mod:`~ionocraft.report.distill_section`), the commanded heading
     (:mod:`~ionocraft.report.heading_section`), the robustness study
-    (:mod:`~ionocraft.report.robustness_section`), the run's time and memory."""
+    (:mod:`~ionocraft.report.robustness_section`), the model-free baseline
+    (:mod:`~ionocraft.report.model_free_section`), the run's time and memory."""
     from ionocraft.report.distill_section import SECTION as DISTILL
     from ionocraft.report.heading_section import SECTION as HEADING
     from ionocraft.report.mbrl_section import SECTIONS as MBRL
+    from ionocraft.report.model_free_section import SECTION as MODEL_FREE
     from ionocraft.report.robustness_section import SECTION as ROBUSTNESS
     from ionocraft.report.yaw_limit_section import SECTION as YAW_LIMIT
 
@@ -284,7 +286,7 @@ def sections() -> tuple[Section, ...]:
                 with_prefix("crash_claim/")),
         Section("Stabilised Lie bracket (bracket + attitude feedback)", _stabilised,
                 with_prefix("stabilised/")),
-        *MBRL, YAW_LIMIT, DISTILL, HEADING, ROBUSTNESS,
+        *MBRL, YAW_LIMIT, DISTILL, HEADING, ROBUSTNESS, MODEL_FREE,
         Section("Run time and memory", _run_time, lambda res, out: True))
 
 
