@@ -9,7 +9,9 @@ benchmark starts itself, as slowdown ratios, under ionocraft's thread policy and
 spinning OpenMP threads), ``robots`` (one paper-size MBRL trial in one process against the
 same trial shared by ``--workers N`` processes, ``--robot-workers``), ``distill`` (the onboard
 student's C function and NumPy forward pass per control step, beside one random-shooting
-step), or ``all`` (default; everything but e2e, contention and robots).
+step), ``model_free`` (PPO's env steps/s through the batched SB3 adapter beside SB3's
+DummyVecEnv of single envs, and SAC's; needs stable-baselines3), or ``all`` (default;
+everything but e2e, contention, robots and model_free).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 WHATS = ("all", "sim", "gemm", "planning", "mppi", "train", "e2e", "contention", "robots",
-         "distill")
+         "distill", "model_free")
 
 
 NAME = "bench"
@@ -111,6 +113,10 @@ def collect(args: argparse.Namespace) -> dict[str, Any]:
         from ionocraft.bench.robots import bench_robot_workers
 
         res["robots"] = bench_robot_workers(args.workers, args.steps)
+    if w == "model_free":
+        from ionocraft.bench.model_free import bench_model_free
+
+        res["model_free"] = bench_model_free()
     if w == "e2e" or (w == "all" and args.e2e):
         from ionocraft.bench.e2e import bench_e2e
 
@@ -280,10 +286,30 @@ def _distill_rows(d: dict[str, Any]) -> list[_Row]:
     return rows
 
 
+def _model_free_rows(m: dict[str, Any]) -> list[_Row]:
+    """PPO's collection through the adapter beside DummyVecEnv per robot count, its whole
+    learn, SAC's learn."""
+    goal = m["targets"]["ppo_collect_ratio"]
+    rows = [_row(f"PPO rollout collection, {r['n_envs']} robots, SB3 adapter",
+                 f"{r['collect_steps_per_s']:,.0f} env steps/s",
+                 f"{r['reference_collect_steps_per_s']:,.0f} (DummyVecEnv)",
+                 f"{r['collect_ratio']:.1f}x", f">= {goal:g}x", r["collect_ratio"] >= goal)
+            for r in m["collect"]]
+    le = m["learn"]
+    rows.append(_row(f"PPO learn (with updates), {le['n_envs']} robots, SB3 adapter",
+                     f"{le['learn_steps_per_s']:,.0f} env steps/s",
+                     f"{le['reference_learn_steps_per_s']:,.0f} (DummyVecEnv)",
+                     f"{le['learn_ratio']:.1f}x"))
+    rows.append(_row("SAC learn, 1 robot, SB3 adapter",
+                     f"{m['sac_steps_per_s']:,.0f} env steps/s"))
+    return rows
+
+
 _SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], list[_Row]]], ...] = (
     ("sim", _sim_rows), ("gemm", _gemm_rows), ("planning", _planning_rows),
     ("mppi", _mppi_rows), ("train", _train_rows), ("e2e", _e2e_rows),
     ("contention", _contention_rows), ("robots", _robots_rows), ("distill", _distill_rows),
+    ("model_free", _model_free_rows),
 )
 """The table's sections in print order: a ``collect()`` key and the rows it gives."""
 

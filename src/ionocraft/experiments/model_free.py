@@ -59,6 +59,9 @@ ALGOS = ("ppo", "sac")
 CONDITIONS = ("nominal", "variation")
 DEFAULT_CHECKPOINTS_S = (100.0, 300.0, 1000.0, 3000.0, 10000.0, 30000.0, 100000.0)
 """Seconds of flight data at which the policy is evaluated (those up to the budget)."""
+STEPS_PER_S = {"ppo": 2500.0, "sac": 75.0}
+"""Training env steps per second on one core (SB3 defaults; PPO on 16 robots), for the
+units' cost estimates (``ionocraft bench model_free`` measures them)."""
 SB3_MISSING = ("the model-free baseline (model_free units, ionocraft.experiments.model_free) "
                "needs stable-baselines3, which is not installed: pip install "
                "'stable-baselines3>=2.3' (it is in ionocraft's dev extra)")
@@ -266,7 +269,9 @@ class ModelFreeConfig:
             check_number(f"model_free.algos.{name}.n_envs", a.n_envs, 1, 100_000, integer=True)
 
     def units(self) -> list[Any]:
-        """``model_free/<algo>/<condition>/seed<k>`` units, cost ~ env steps / 2000."""
+        """``model_free/<algo>/<condition>/seed<k>`` units; cost: the estimated wall time
+        (s) / 10 (:data:`STEPS_PER_S` env steps a second on one core), the MBRL units'
+        scale."""
         from ionocraft.runtime.executor import Unit
 
         return [Unit(f"model_free/{name}/{cond}/seed{seed}",
@@ -276,12 +281,12 @@ class ModelFreeConfig:
                       "n_envs": a.n_envs, "preset": self.preset, "reward": self.reward,
                       "episode_s": self.episode_s, "eval_robots": self.eval_robots,
                       "eval_s": self.eval_s, "hyperparameters": dict(a.hyperparameters)},
-                     cost=1.0 + a.budget_s * (1.0 if name == "ppo" else 20.0) / 20.0)
+                     cost=1.0 + a.budget_s / 0.01 / STEPS_PER_S[name] / 10)
                 for name, a in self.algos.items() for cond in self.conditions
                 for seed in self.seeds]
 
 
 __all__ = ["ALGOS", "CONDITIONS", "DEFAULT_CHECKPOINTS_S", "ModelFreeAlgoSpec",
-           "ModelFreeConfig", "SB3Policy", "SB3_MISSING",
+           "ModelFreeConfig", "SB3Policy", "SB3_MISSING", "STEPS_PER_S",
            "checkpoint_steps", "evaluate", "first_reaching", "make_model", "model_free_run",
            "require_sb3"]
