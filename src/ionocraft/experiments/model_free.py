@@ -147,7 +147,8 @@ def model_free_run(algo: str, condition: str, seed: int, *, budget_s: float,
                    hyperparameters: dict[str, Any] | None = None,
                    progress: Progress | None = None) -> dict[str, Any]:
     """Train ``algo`` for ``budget_s`` seconds of flight data; evaluate at each checkpoint
-    (module docstring). Returns the settings and ``checkpoints``: per checkpoint
+    (module docstring), logging each (``ionocraft.model_free``, or through ``progress``:
+    (fraction done, note)). Returns the settings and ``checkpoints``: per checkpoint
     ``env_steps``, ``data_s``, the median yaw rate (deg/s) and crash fraction of the
     held-out robots, and their per-robot values."""
     require_sb3()
@@ -161,7 +162,7 @@ def model_free_run(algo: str, condition: str, seed: int, *, budget_s: float,
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose from {CONDITIONS}")
     dt = get_preset(preset).control_dt_s
-    task = {**REGISTERED_KWARGS, "preset": preset, "reward": reward,
+    task: dict[str, Any] = {**REGISTERED_KWARGS, "preset": preset, "reward": reward,
             "variation": condition == "variation"}
     marks = checkpoint_steps(budget_s, checkpoints_s, dt)
     train_seed, eval_seed = model_free_seeds(seed)
@@ -176,8 +177,9 @@ def model_free_run(algo: str, condition: str, seed: int, *, budget_s: float,
         note = (f"{algo} {condition} seed {seed}: {env_steps * dt:.0f} s of data, median yaw "
                 f"{r['yaw_rate_deg_s_median']:.2f} deg/s, crashed "
                 f"{100 * r['crash_fraction']:.0f} %")
-        log.info(note)
-        if progress is not None:
+        if progress is None:
+            log.info(note)
+        else:  # unit_progress: the bar and the "ionocraft" log
             progress(env_steps / marks[-1], note)
 
     class Checkpoints(BaseCallback):

@@ -78,7 +78,7 @@ def mbrl_curve(units: list[dict[str, Any]]) -> Curve:
     for t, fl in sorted(by_trial.items()):
         seed_med = [float(np.median([float(r["yaw_rate_deg_s"]) for r in fl
                                      if r.get("seed") == s]))
-                    for s in sorted({r.get("seed") for r in fl})]
+                    for s in sorted({r.get("seed") for r in fl}, key=str)]
         rows.append({"trial": t,
                      "data_s": float(np.median([float(r["model_data_s"]) for r in fl])),
                      "yaw_rate_deg_s_median": float(np.median(

@@ -287,11 +287,14 @@ def _g(x: float) -> str:
 
 
 def to_dict(obj: Any) -> Any:
-    """Dataclass -> plain dict/list structure (tuples become lists), for TOML/JSON."""
+    """Dataclass -> plain dict/list structure (tuples become lists, dicts recursed), for
+    TOML/JSON."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, list | tuple):
         return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):  # tables of dataclasses (model_free.algos)
+        return {k: to_dict(v) for k, v in obj.items()}
     return obj
 
 
