@@ -13,11 +13,16 @@ from ionocraft.experiments.model_free import (
     SB3_MISSING,
     ModelFreeConfig,
     checkpoint_steps,
-    first_reaching,
     require_sb3,
 )
 from ionocraft.report.document import Document, Figure, Paragraph, Table
-from ionocraft.report.model_free_section import SECTION, answers, mbrl_curve, model_free_curve
+from ionocraft.report.model_free_section import (
+    SECTION,
+    answers,
+    first_reaching,
+    mbrl_curve,
+    model_free_curve,
+)
 from ionocraft.report.sections import draw_sections
 from ionocraft.runtime.config import ConfigError
 

@@ -42,7 +42,6 @@ process's thread count.
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -199,17 +198,6 @@ def model_free_run(algo: str, condition: str, seed: int, *, budget_s: float,
             "stable_baselines3": require_sb3().__version__, "checkpoints": rows}
 
 
-def first_reaching(checkpoints: Sequence[dict[str, Any]], yaw_deg_s: float,
-                   crash_fraction: float) -> float:
-    """The smallest ``data_s`` whose median yaw is >= ``yaw_deg_s`` with a crash fraction
-    <= ``crash_fraction`` (inf if none)."""
-    for c in sorted(checkpoints, key=lambda c: c["data_s"]):
-        if (c["yaw_rate_deg_s_median"] >= yaw_deg_s - 1e-12
-                and c["crash_fraction"] <= crash_fraction + 1e-12):
-            return float(c["data_s"])
-    return math.inf
-
-
 @dataclass(frozen=True)
 class ModelFreeAlgoSpec:
     """One learner of the model-free baseline: ``budget_s`` seconds of flight data (env
@@ -290,5 +278,5 @@ class ModelFreeConfig:
 
 __all__ = ["ALGOS", "CONDITIONS", "DEFAULT_CHECKPOINTS_S", "ModelFreeAlgoSpec",
            "ModelFreeConfig", "SB3Policy", "SB3_MISSING", "STEPS_PER_S",
-           "checkpoint_steps", "evaluate", "first_reaching", "make_model", "model_free_run",
+           "checkpoint_steps", "evaluate", "make_model", "model_free_run",
            "require_sb3"]

@@ -22,6 +22,7 @@ fraction no higher, else "not within" its largest checkpoint.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -101,13 +102,22 @@ def mbrl_mark(curve: Curve) -> dict[str, Any] | None:
     return within[-1] if within else None
 
 
+def first_reaching(checkpoints: Sequence[dict[str, Any]], yaw_deg_s: float,
+                   crash_fraction: float) -> float:
+    """The smallest ``data_s`` whose median yaw is >= ``yaw_deg_s`` with a crash fraction
+    <= ``crash_fraction`` (inf if none)."""
+    for c in sorted(checkpoints, key=lambda c: c["data_s"]):
+        if (c["yaw_rate_deg_s_median"] >= yaw_deg_s - 1e-12
+                and c["crash_fraction"] <= crash_fraction + 1e-12):
+            return float(c["data_s"])
+    return math.inf
+
+
 def answers(mf: dict[tuple[str, str], Curve], mbrl: dict[tuple[str, str], Curve]) -> (
     list[dict[str, Any]]
 ):
     """Per algorithm x condition x MBRL run of that condition: the mark and the smallest
     model-free checkpoint that meets it (``reached_s``; inf: none)."""
-    from ionocraft.experiments.model_free import first_reaching
-
     rows = []
     for (algo, cond), curve in mf.items():
         for (run, mcond), mc in mbrl.items():
@@ -235,5 +245,5 @@ SECTION = Section("Model-free baseline (PPO, SAC)", model_free_section, with_pre
                   not_run="*Not run (`ionocraft reproduce --beyond`).*")
 """The report's model-free section (:mod:`ionocraft.report.sections`)."""
 
-__all__ = ["MBRL_DATA_S", "MBRL_RUNS", "SECTION", "answers", "mbrl_curve", "mbrl_mark",
-           "model_free_curve", "model_free_section", "plot_model_free"]
+__all__ = ["MBRL_DATA_S", "MBRL_RUNS", "SECTION", "answers", "first_reaching", "mbrl_curve",
+           "mbrl_mark", "model_free_curve", "model_free_section", "plot_model_free"]
