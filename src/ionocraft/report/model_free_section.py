@@ -188,8 +188,11 @@ def plot_model_free(mf: dict[tuple[str, str], Curve], mbrl: dict[tuple[str, str]
 def model_free_section(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
     units = _groups(res, PREFIX)
     mf = {k: model_free_curve(us) for k, us in units.items()}
-    mbrl = {k: mbrl_curve(us) for k, us in _groups(res, "mbrl/").items()
-            if k[0] in dict(MBRL_RUNS)}
+    runs = [name for name, _ in MBRL_RUNS]
+    mbrl = {k: mbrl_curve(us) for k, us in sorted(
+        _groups(res, "mbrl/").items(), key=lambda kv: (kv[0][1], runs.index(kv[0][0])
+                                                       if kv[0][0] in runs else -1))
+        if k[0] in runs}
     first = next(iter(units.values()))[0]
     doc.add(Paragraph(
         "How much flight data does model-free learning need for what MBRL reaches with some "
