@@ -25,7 +25,8 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results"
-STUDIES = ("analytic", "paper_pipeline", "limit_study", "onboard", "heading")
+STUDIES = ("analytic", "paper_pipeline", "limit_study", "onboard", "heading", "robustness",
+           "model_free")
 """The committed studies whose units make up the results page, in this order."""
 CONFIG_FROM = "paper_pipeline"
 """The study whose effective configuration the report reads (its MBRL run names and sizes)."""

@@ -113,7 +113,11 @@ def stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
     yaw = np.array([_num(r.get("yaw_rate_deg_s")) for r in rows])
     yaw = yaw[np.isfinite(yaw)]
     data = [_num(r.get("model_data_s")) for r in rows if "model_data_s" in r]
+    angle = [max(_num(r.get("max_abs_theta_deg")), _num(r.get("max_abs_phi_deg")))
+             for r in rows]
+    angle = [a for a in angle if a == a]
     return {"flights": len(rows), "yaw_deg_s": float(np.median(yaw)) if yaw.size else math.nan,
+            "max_angle_deg": float(np.median(angle)) if angle else math.nan,
             "crashes": int(sum(_crashed(r.get("crashed")) for r in rows)),
             "data_s": float(np.median(data)) if data else math.nan}
 
@@ -253,13 +257,17 @@ def _draw(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                                          "rate (bottom), by effect and strength. "
                                          + ABOVE_NOMINAL))
         body = [[r["robot"], LABELS.get(r["line"], r["line"]), f"{r['flights']}",
-                 _f(r["yaw_deg_s"]), _pct(r["yaw_share"]), f"{r['crashes']}/{r['flights']}",
-                 _f(r["data_s"], 0)] for r in rows if r["preset"] == preset]
+                 _f(r["yaw_deg_s"]), _pct(r["yaw_share"]), _f(r["max_angle_deg"]),
+                 f"{r['crashes']}/{r['flights']}", _f(r["data_s"], 0)]
+                for r in rows if r["preset"] == preset]
         doc.add(Table(["robot", "controller", "flights", "yaw median (deg/s)",
-                       "share of nominal-robot yaw", "crashed", "model data (s)"], body,
+                       "share of nominal-robot yaw", "largest angle, median (deg)",
+                       "crashed", "model data (s)"], body,
                       caption=f"`{preset}`, every robot and controller (seeds pooled; "
+                              "largest angle: the median over flights of max(|theta|, |phi|); "
                               "model data: the learned flights' median seconds of flight "
-                              "data behind their model). " + ABOVE_NOMINAL))
+                              "data behind their model). " + ABOVE_NOMINAL + " A larger "
+                              "largest angle beside a larger share says how: a bigger loop."))
 
 
 SECTION = Section("Robustness to unmodelled effects", _draw, with_prefix(PREFIX))
