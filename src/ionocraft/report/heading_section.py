@@ -31,6 +31,8 @@ import numpy as np
 
 from ionocraft.report.document import Document, Figure, Heading, Paragraph, Table
 from ionocraft.report.sections import Section
+from ionocraft.report.sections import flag as _bool
+from ionocraft.report.sections import number as _num
 from ionocraft.runs import run_settings, write_csv
 from ionocraft.runtime.store import UnitStore
 
@@ -100,20 +102,6 @@ def command_of(rs: list[tuple[str, dict[str, Any]]], out: Path | None = None) ->
 def run_config(out: Path, key: str) -> dict[str, Any]:
     """The ``mbrl`` part of a unit's run-folder config.json ({} without one)."""
     return run_settings(UnitStore(out).work_path(key)) or {}
-
-
-def _num(v: Any) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return float("nan")
-
-
-def _bool(v: Any) -> bool:
-    """A record's flag (bool, 0/1, or the text of a CSV cell)."""
-    if isinstance(v, str):
-        return v.strip().lower() in ("true", "1", "1.0")
-    return bool(v) and v == v
 
 
 def learned(rs: list[tuple[str, dict[str, Any]]]) -> list[dict[str, Any]]:

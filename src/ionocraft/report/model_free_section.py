@@ -31,6 +31,7 @@ import numpy as np
 from ionocraft.report.document import Document, Figure, Paragraph, Table
 from ionocraft.report.plots import plt, save_figure
 from ionocraft.report.sections import Section, with_prefix
+from ionocraft.report.sections import flag as _flag
 from ionocraft.runs import write_csv
 
 PREFIX = "model_free/"
@@ -88,12 +89,6 @@ def mbrl_curve(units: list[dict[str, Any]]) -> Curve:
                      "crash_fraction": float(np.mean([_flag(r["crashed"]) for r in fl])),
                      "flights": len(fl), "seeds": len(units)})
     return rows
-
-
-def _flag(v: Any) -> bool:
-    if isinstance(v, str):
-        return v.strip().lower() in ("true", "1", "1.0")
-    return bool(v) and v == v
 
 
 def mbrl_mark(curve: Curve) -> dict[str, Any] | None:

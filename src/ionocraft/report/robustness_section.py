@@ -34,6 +34,8 @@ import numpy as np
 
 from ionocraft.report.document import Document, Figure, Paragraph, Table
 from ionocraft.report.sections import Section, with_prefix
+from ionocraft.report.sections import flag as _crashed
+from ionocraft.report.sections import number as _num
 from ionocraft.runs import write_csv
 
 PREFIX = "robustness/"
@@ -61,19 +63,6 @@ def parse(key: str) -> dict[str, str] | None:
     effect, _, strength = parts[2].partition("_")
     return {"preset": parts[1], "robot": parts[2], "effect": effect,
             "strength": strength or "none", "controller": parts[3]}
-
-
-def _num(v: Any) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return float("nan")
-
-
-def _crashed(v: Any) -> bool:
-    if isinstance(v, str):
-        return v.strip().lower() in ("true", "1", "1.0")
-    return bool(v) and v == v
 
 
 def _line_of(unit_controller: str, row_controller: str) -> str | None:

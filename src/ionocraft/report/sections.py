@@ -47,4 +47,19 @@ def draw_sections(doc: Document, sections: Sequence[Section], res: Results, out:
             doc.add(Paragraph(s.not_run))
 
 
-__all__ = ["Results", "Section", "draw_sections", "with_prefix"]
+def number(v: Any) -> float:
+    """A record's number (a float, an int or a CSV cell's text); NaN where it is none."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def flag(v: Any) -> bool:
+    """A record's flag (bool, 0/1, or the text of a CSV cell)."""
+    if isinstance(v, str):
+        return v.strip().lower() in ("true", "1", "1.0")
+    return bool(v) and v == v
+
+
+__all__ = ["Results", "Section", "draw_sections", "flag", "number", "with_prefix"]
