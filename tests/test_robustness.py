@@ -94,3 +94,18 @@ def test_report_section_compares_each_controller_with_itself_on_the_nominal_robo
     assert "learned keeps it at mid (tracking (learned): 90 %)" in text
     assert (tmp_path / "figures" / "robustness_paper.png").exists()
     assert (tmp_path / "tables" / "robustness_targets.csv").exists()
+
+
+def test_an_effect_every_controller_loses_to_is_called_a_limit_of_the_robot():
+    from ionocraft.report.robustness_section import effect_statements, table_rows
+
+    refs = ("stabilised", "oracle")
+    res = {"robustness/paper/none/tracking/seed0": _unit([10, 10], [False] * 2, refs=refs),
+           "robustness/paper/tether_mid/tracking/seed0": _unit([1, 1], [False] * 2,
+                                                               refs=refs)}
+    text = " ".join(effect_statements(table_rows(res)))
+    assert "learned loses as much or more at mid (tracking (learned): 10 %" in text
+    assert "the effect limits what this robot can do" in text
+    res["robustness/paper/tether_mid/tracking/seed0"] = _unit([1, 1], [False] * 2,
+                                                              trial_yaw=[9, 9], refs=refs)
+    assert "limits what this robot" not in " ".join(effect_statements(table_rows(res)))

@@ -205,8 +205,14 @@ def effect_statements(rows: list[dict[str, Any]]) -> list[str]:
             tail.append("learned loses as much or more at " + ", ".join(
                 f"{r['strength']} ({LABELS[r['line']]}: {_pct(r['yaw_share'])}, crashed "
                 f"{r['crashes']}/{r['flights']})" for r in lost_l))
-        texts.append(f"**{effect}** (`{preset}`): {head}. " + ("; ".join(tail) + "."
-                                                              if tail else ""))
+        text = f"**{effect}** (`{preset}`): {head}. " + ("; ".join(tail) + "." if tail else "")
+        mid = [r for r in sel if r["strength"] == "mid"]
+        exact = [r for r in mid if r["line"].endswith("/oracle")]
+        if exact and all(loses(r) for r in mid):
+            text += (" Every controller loses here at the middle strength, the exact-model one "
+                     "too: the effect limits what this robot can do, not what a controller "
+                     "knows of it.")
+        texts.append(text)
     return texts
 
 
