@@ -250,3 +250,23 @@ def test_bad_effect_values_name_the_robot_key():
         robot_params("paper", {"com_offset_m": [0.0, 1e-3, 0.0]})  # beyond paper's arm
     with pytest.raises(ValueError, match="unknown effect"):
         effect_table("wind", "mid")
+
+
+def test_an_autoreset_starts_the_thrusters_lag_at_hover_again():
+    from ionocraft.env import IonocraftVectorEnv
+
+    env = IonocraftVectorEnv(num_envs=2, preset="physical", noise_std=0.0, max_steps=3,
+                             robot={"thruster_lag_s": 5e-3})
+    env.reset(seed=0)
+    full = np.full((2, 4), env.params.max_force_N)
+    for _ in range(3):
+        env.step(full)  # robots end their episodes with the thrusters spun up
+    env.step(full)       # the autoreset step: actions ignored
+    np.testing.assert_array_equal(env.sim._lagged, env.params.hover_force_N)
+
+
+def test_packed_parameters_of_the_wrong_width_are_refused():
+    from ionocraft.sim import advance
+
+    with pytest.raises(ValueError, match="packed parameters"):
+        advance(np.zeros((1, 12)), np.zeros((1, 4)), np.zeros((1, 21)), 1e-3, 1)

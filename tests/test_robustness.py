@@ -97,6 +97,7 @@ def test_report_section_compares_each_controller_with_itself_on_the_nominal_robo
 
 
 def test_an_effect_every_controller_loses_to_is_called_a_limit_of_the_robot():
+    """... only where an exact-model planner (the oracle MPC) flew and lost too."""
     from ionocraft.report.robustness_section import effect_statements, table_rows
 
     refs = ("stabilised", "oracle")
@@ -104,8 +105,15 @@ def test_an_effect_every_controller_loses_to_is_called_a_limit_of_the_robot():
            "robustness/paper/tether_mid/tracking/seed0": _unit([1, 1], [False] * 2,
                                                                refs=refs)}
     text = " ".join(effect_statements(table_rows(res)))
-    assert "learned loses as much or more at mid (tracking (learned): 10 %" in text
-    assert "the effect limits what this robot can do" in text
-    res["robustness/paper/tether_mid/tracking/seed0"] = _unit([1, 1], [False] * 2,
-                                                              trial_yaw=[9, 9], refs=refs)
+    assert "learned loses at mid (tracking (learned): 10 %" in text
+    assert "limits what this robot" not in text  # the tracking law's oracle knows no effect
+    res["robustness/paper/none/black_box/seed0"] = _unit([10, 10], [False] * 2,
+                                                         refs=("oracle",))
+    res["robustness/paper/tether_mid/black_box/seed0"] = _unit([1, 1], [False] * 2,
+                                                               refs=("oracle",))
+    assert "the effect limits what this robot can do" in " ".join(
+        effect_statements(table_rows(res)))
+    res["robustness/paper/tether_mid/black_box/seed0"] = _unit([1, 1], [False] * 2,
+                                                               trial_yaw=[9, 9],
+                                                               refs=("oracle",))
     assert "limits what this robot" not in " ".join(effect_statements(table_rows(res)))

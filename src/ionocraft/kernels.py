@@ -151,8 +151,9 @@ _DRIVER_JIT = {"_axpy": 'inline="always", ', "_chunk": 'inline="always", ',
                "advance_parallel": "parallel=True, "}
 """The steppers below, compiled inside the generated module (with these njit options): Numba
 keys its on-disk cache to the source file of each compiled function, so the whole chain that
-inlines ``rhs_lane`` lives in one file whose name is the digest of its source. A change to
-the dynamics or the steppers is a new file, never a stale cache of the old physics."""
+inlines ``rhs_lane`` lives in one file whose name is the digest of its source and of this
+module's (whose sin/cos, constants and lane width it imports). A change to the dynamics, the
+steppers or the trigonometry is a new file, never a stale cache of old code."""
 
 
 def _cache_dir() -> Path:
@@ -192,7 +193,11 @@ def _load_generated() -> Any:
 
     jit = {**_JIT, "cache": True}
     source = _GENERATED_HEADER.format(jit=jit, rhs=lane_rhs_source()) + _DRIVER_SOURCE
-    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+    # the generated file imports sin/cos, their constants and the lane width from this
+    # module by name, which Numba's cache does not track: this file's own source is part of
+    # the digest, so any change to it names a new file (and so a new cache)
+    own = inspect.getsource(sys.modules[__name__])
+    digest = hashlib.sha256((source + own).encode()).hexdigest()[:16]
     name = f"ionocraft_lanes_{digest}"
     folder = _cache_dir()
     path = folder / f"{name}.py"

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ionocraft import integrators
-from ionocraft.dynamics import P_TETHER_TORQUE, rhs_into
+from ionocraft.dynamics import N_PACKED, P_TETHER_TORQUE, rhs_into
 from ionocraft.params import N_ACTIONS, N_STATES, THETA, IonocraftParams
 from ionocraft.robots import RobotBatch
 from ionocraft.thrust import action_bounds, apply_thruster_dynamics, to_force
@@ -75,6 +75,9 @@ def advance(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float6
 
     ``p`` is (B, N_PACKED) or (1, N_PACKED) shared by all robots.
     """
+    if p.ndim != 2 or p.shape[1] != N_PACKED:  # the kernels do not check their bounds
+        raise ValueError(f"packed parameters must have shape (B or 1, {N_PACKED}), got "
+                         f"{p.shape}")
     if method not in integrators.METHODS:
         raise ValueError(f"unknown integrator {method!r}; choose from "
                          f"{sorted(integrators.METHODS)}")
@@ -98,7 +101,7 @@ BACKENDS = ("numba", "numpy", "torch")
 
 
 def advance_torch(x: Any, u: Any, p: Any, dt: float, n_sub: int, method: str = "rk4") -> Any:
-    """Torch path (any device, e.g. CUDA): x (B, 12), u (B, 4), p (B or 1, 21) tensors.
+    """Torch path (any device, e.g. CUDA): x (B, 12), u (B, 4), p (B or 1, N_PACKED) tensors.
 
     The same equations (:func:`ionocraft.dynamics.torch_rhs`) and the same steppers
     (:mod:`ionocraft.integrators`) on struct-of-arrays tensors; returns the new (B, 12).
@@ -245,6 +248,13 @@ class BatchSimulator:
         if self.params.thruster_lag_s > 0:
             self._lagged = np.full((self.n, N_ACTIONS), self.params.hover_force_N)
         return self.state
+
+    def restart(self, index: NDArray[np.int64], states: ArrayLike) -> None:
+        """Start the robots ``index`` anew from ``states`` (len(index), 12): their thrusters'
+        lagged forces back at hover, as at :meth:`reset` (an env's autoreset)."""
+        self.state[index] = states
+        if self._lagged is not None:
+            self._lagged[index] = self.params.hover_force_N
 
     def forces(self, command: ArrayLike,
                index: NDArray[np.int64] | None = None) -> NDArray[np.float64]:

@@ -26,7 +26,8 @@ Thruster dynamics the paper did not model (off by default; ranges in
 * first-order lag (:func:`lag_step`) with time constant tau (s): ``tau F' = F_c - F``. Over one
   control step of length dt with the command F_c held, exactly
   ``F(t_n + s) = F_c + (F_n - F_c) exp(-s / tau)``; the simulator holds the step's mean force
-  ``F_c + (F_n - F_c) (tau / dt) (1 - exp(-dt / tau))`` (the exact impulse) and carries
+  ``F_c + (F_n - F_c) (tau / dt) (1 - exp(-dt / tau))`` (the exact impulse; the shape within
+  the step is not kept) and carries
   ``F_{n+1} = F_c + (F_n - F_c) exp(-dt / tau)`` to the next step.
 
 All functions are elementwise over NumPy arrays; ``beta`` broadcasts against the last axis.

@@ -93,7 +93,7 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
             drag[index] = robots.drag
             self.sim.set_robots(RobotBatch(self.params, inertia, self.sim.robots.mass_kg, beta,
                                            drag))
-        self.sim.state[index] = x0
+        self.sim.restart(index, x0)
         self._steps[index] = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> (
@@ -140,8 +140,8 @@ class IonocraftVectorEnv(_Task, VectorEnv[NDArray[Any], NDArray[Any], NDArray[An
             raise
         forces = self.sim.last_forces.copy()
         x = self.sim.state
-        if resetting.size:
-            x[resetting] = x0
+        if resetting.size:  # the ignored step moved neither their state nor their thrusters
+            self.sim.restart(resetting, x0)
         reward = np.asarray(self.reward_fn(x, forces), dtype=float)
         self._steps += 1
         term = np.asarray(crashed(x, self.crash_angle_rad))

@@ -7,9 +7,9 @@ so it bounds what that planner could reach with a perfect learned model.
 
 The robots' unmodelled effects (:mod:`ionocraft.effects`) are part of that knowledge: drag,
 centre-of-mass offset and tether are in the packed parameters, the thrusters' dead zone and lag
-are applied as the simulator applies them. Two things it cannot know, as no controller that
-sees only the 12 states can: the tether's random torque (noise, off here) and the thrusters'
-lagged forces at the start of a plan, taken as the plan's first command.
+are applied as the simulator applies them. It does not know the tether's random torque (noise,
+off here), and it takes the thrusters' lagged forces at the start of a plan to be the plan's
+first command: a handicap (a controller could rebuild them from its own past commands).
 """
 
 from __future__ import annotations

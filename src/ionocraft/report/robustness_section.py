@@ -51,6 +51,9 @@ ABOVE_NOMINAL = ("A share above 100 % of the nominal-robot yaw: the effect raise
                  "controller's yaw (the median of few flights also scatters by tens of per "
                  "cent).")
 """The captions' explanation of a share above 100 %."""
+EXACT_MODEL = ("black_box/oracle",)
+"""Lines that plan over the true, perturbed simulator (knowing every effect); the tracking
+law with the exact inertia is not one: it knows the inertia, not the effect."""
 HAND_DESIGNED = ("stabilised", "student")
 """Lines designed or trained on the nominal robot (they know nothing of the effect)."""
 
@@ -193,21 +196,24 @@ def effect_statements(rows: list[dict[str, Any]]) -> list[str]:
                     f"{r['crashes']}/{r['flights']})" for r in lost))
         held = [r for r in learned if not loses(r)]
         lost_l = [r for r in learned if loses(r)]
-        if not parts:
+        flown = [r for r in sel if r["line"] in HAND_DESIGNED and r["yaw_share"] == r["yaw_share"]]
+        if parts:
+            head = "; ".join(parts)
+        elif flown:
             head = "the nominal-robot designs keep their yaw and crash no more at every strength"
         else:
-            head = "; ".join(parts)
+            head = "no nominal-robot design flew here"
         tail = []
         if held:
             tail.append("learned keeps it at " + ", ".join(
                 f"{r['strength']} ({LABELS[r['line']]}: {_pct(r['yaw_share'])})" for r in held))
         if lost_l:
-            tail.append("learned loses as much or more at " + ", ".join(
+            tail.append("learned loses at " + ", ".join(
                 f"{r['strength']} ({LABELS[r['line']]}: {_pct(r['yaw_share'])}, crashed "
                 f"{r['crashes']}/{r['flights']})" for r in lost_l))
         text = f"**{effect}** (`{preset}`): {head}. " + ("; ".join(tail) + "." if tail else "")
         mid = [r for r in sel if r["strength"] == "mid"]
-        exact = [r for r in mid if r["line"].endswith("/oracle")]
+        exact = [r for r in mid if r["line"] in EXACT_MODEL]
         if exact and all(loses(r) for r in mid):
             text += (" Every controller loses here at the middle strength, the exact-model one "
                      "too: the effect limits what this robot can do, not what a controller "
@@ -240,8 +246,9 @@ def _draw(doc: Document, res: dict[str, dict[str, Any]], out: Path) -> None:
                         "met" if t["crash_met"] else "**not met**"] for t in tg],
                       caption=f"Targets at the middle strength of every effect: learned "
                               f"controllers keep >= {100 * KEEP:.0f} % of their nominal-robot "
-                              "yaw and crash no more often than on the nominal robot. "
-                              + ABOVE_NOMINAL))
+                              "yaw and crash no more often than on the nominal robot (one seed "
+                              "and 6-10 flights per robot: a single crash decides the crash "
+                              "check). " + ABOVE_NOMINAL))
     for text in effect_statements(rows):
         doc.add(Paragraph(text))
     for preset in sorted({r["preset"] for r in rows}, key=lambda p: p != "paper"):
