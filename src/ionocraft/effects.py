@@ -15,7 +15,8 @@ table of one. The derivations (air density rho = 1.2 kg/m^3):
     U(1 - s, 1 + s), s = 0.05, 0.10, 0.167. The paper gives beta in [0.5, 0.7] around the
     nominal 0.6, i.e. +-16.7 %: the high strength.
 ``drag`` -- linear drag about a reference speed, F = 1/2 rho C A v^2 linearised (its
-    slope c = rho C A v_ref; as F = -c v through zero, twice the quadratic drag at v_ref). Body z (broadside, A = 4 cm^2, flat-plate C_d = 1.2):
+    slope c = rho C A v_ref; as F = -c v through zero, twice the quadratic drag at v_ref).
+    Body z (broadside, A = 4 cm^2, flat-plate C_d = 1.2):
     c_z = 5.76e-4 v_ref N s/m; body x, y (edgewise, two faces of skin friction, C_f = 0.05 at
     Re ~ 10^2 - 10^3): c_x = c_y = 2 rho C_f A v_ref = 4.8e-5 v_ref. Pitch and roll (a square
     plate of side L = 2 cm turning about an in-plane axis, tau = rho C_d omega^2 L^5 / 64):
