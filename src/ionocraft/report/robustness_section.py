@@ -218,6 +218,8 @@ def effect_statements(rows: list[dict[str, Any]]) -> list[str]:
             text += (" Every controller loses here at the middle strength, the exact-model one "
                      "too: the effect limits what this robot can do, not what a controller "
                      "knows of it.")
+        if any(r["yaw_share"] > 1.0 for r in held + lost_l + hand):
+            text += " " + ABOVE_NOMINAL
         texts.append(text)
     return texts
 
