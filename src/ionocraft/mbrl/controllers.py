@@ -115,26 +115,9 @@ class PlannerController(Controller):
         return dict(record()) if callable(record) else {}
 
 
-class OpenLoopController(Controller):
-    """An open-loop controller with ``reset()`` and ``act(states (B, 12)) -> (B, 4)`` that
-    acts on all robots in step (e.g. ``LieBracketController``)."""
-
-    def __init__(self, ctrl: Any, n_robots: int, name: str = "lie_bracket") -> None:
-        self.ctrl, self.n_robots, self.name = ctrl, n_robots, name
-
-    def reset(self, index: NDArray[np.int64] | None = None) -> None:
-        self.ctrl.reset()
-
-    def act(self, states: NDArray[np.float64], index: NDArray[np.int64]) -> (
-        NDArray[np.float64]
-    ):
-        u = np.asarray(self.ctrl.act(np.zeros((self.n_robots, N_STATES))), dtype=float)
-        return u[np.asarray(index, dtype=np.int64)]
-
-
 class SteppedFeedbackController(Controller):
-    """A feedback controller with ``reset()`` and ``act(states (B, 12)) -> (B, 4)`` that
-    advances one control step per call for all robots together (e.g.
+    """A controller with ``reset()`` and ``act(states (B, 12)) -> (B, 4)`` that advances one
+    control step per call for all robots together (e.g.
     :class:`~ionocraft.control.stabilised.StabilisedLieBracketController`): it is called
     once per step on every robot's last state (a robot that stopped keeps its last one)."""
 
@@ -152,6 +135,14 @@ class SteppedFeedbackController(Controller):
         idx = np.asarray(index, dtype=np.int64)
         self._states[idx] = states
         return np.asarray(self.ctrl.act(self._states), dtype=float)[idx]
+
+
+class OpenLoopController(SteppedFeedbackController):
+    """An open-loop controller stepped for all robots together (e.g.
+    ``LieBracketController``, which ignores the states it is handed)."""
+
+    def __init__(self, ctrl: Any, n_robots: int, name: str = "lie_bracket") -> None:
+        super().__init__(ctrl, n_robots, name)
 
 
 def primitive_set(name: str = "published") -> dict[str, Sequence[float]]:
